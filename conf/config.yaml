@@ -14,7 +14,7 @@ episodes: 100              # real episodes (the paper's budget is set per task i
 device: cpu
 threads: 1                 # torch.set_num_threads
 run_dir: ${oscar_run_dir:${resume},runs/${env.name}_${algo.name}_seed${seed}_${now:%Y%m%d_%H%M%S}}
-resume: null               # a previous run_dir: continue that run from its last checkpoint
+resume: null               # a run_dir to continue from its checkpoint; auto: continue run_dir if it has one
 checkpoint_every: 10       # episodes between checkpoints (one is always written at the end)
 progress: true             # tqdm bar over real episodes
 stop_at_return: null       # stop once a real episode (training or evaluation) returns this

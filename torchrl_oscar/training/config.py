@@ -23,13 +23,14 @@ ALGO_NAMES = ("oscar", "sindy_sac", "sac")
 MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none"}
 
 
-def _first_non_null(value, default):
-    return default if value is None else value
+def _run_dir_or_default(resume, default):
+    # ``resume=auto`` (sweeps) keeps the configured folder; a named run is continued in place.
+    return default if resume is None or str(resume) == "auto" else resume
 
 
 if not OmegaConf.has_resolver("oscar_run_dir"):
     # ``run_dir`` defaults to a fresh folder, or to the run being resumed.
-    OmegaConf.register_new_resolver("oscar_run_dir", _first_non_null)
+    OmegaConf.register_new_resolver("oscar_run_dir", _run_dir_or_default)
 
 
 class ConfigError(ValueError):
@@ -120,7 +121,7 @@ def validate(cfg: DictConfig) -> None:
     stop = cfg.stop_at_return
     if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
         _fail("stop_at_return", stop, "must be null or a finite number")
-    if cfg.resume is not None:
+    if cfg.resume is not None and str(cfg.resume) != "auto":
         path = Path(str(cfg.resume))
         if not (path / "checkpoint" / "state.pt").is_file():
             _fail(

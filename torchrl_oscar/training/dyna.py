@@ -85,7 +85,7 @@ def run(cfg: DictConfig) -> RunSummary:
     """Train the run a composed config describes (see :func:`torchrl_oscar.training.compose`)."""
     validate(cfg)
     run_dir = Path(str(cfg.run_dir))
-    resume = cfg.resume is not None
+    resume = _resuming(cfg.resume, run_dir)
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
@@ -371,10 +371,23 @@ def _without_hydra(cfg: DictConfig) -> DictConfig:
     return OmegaConf.create(resolved)
 
 
+def _resuming(resume: str | None, run_dir: Path) -> bool:
+    """Whether to continue from ``run_dir/checkpoint`` (``validate`` checked a named one).
+
+    ``resume=auto`` continues only where a checkpoint exists: a sweep with fixed job folders
+    (``conf/experiment``) rerun with the same command picks up every job where it stopped.
+    """
+    if resume is None:
+        return False
+    if str(resume) == "auto":
+        return (run_dir / "checkpoint" / "state.pt").is_file()
+    return True
+
+
 def _metadata(cfg: DictConfig) -> dict[str, object]:
-    try:
+    try:  # "-dirty": the run's code differs from the commit (uncommitted tracked changes)
         commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
+            ["git", "describe", "--always", "--dirty", "--abbrev=7", "--exclude=*"],
             capture_output=True,
             text=True,
             cwd=Path(__file__).parent,

@@ -1,0 +1,28 @@
+# @package _global_
+# Figure 1b: Acrobot learning curves, OSCAR vs SINDy-SAC vs SAC (the paper's per-task settings).
+# Run: oscar-train +experiment=fig1b_acrobot_curves            (the paper's 10 seeds)
+#      oscar-train +experiment=fig1b_acrobot_curves 'seed=range(5)' episodes=20
+# Jobs run in parallel with Hydra's joblib launcher (one job per core); on a cluster add
+# hydra/launcher=slurm or hydra/launcher=ray_cluster (conf/hydra/launcher). Every job writes to
+# multirun/fig1b_acrobot_curves/<job>; rerunning the same command continues each job from its last checkpoint
+# (resume=auto), so a larger episodes= extends a finished sweep.
+defaults:
+  - override /env: acrobot
+  - override /hydra/launcher: joblib
+
+run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
+resume: auto
+checkpoint_every: 1
+progress: false
+
+hydra:
+  mode: MULTIRUN
+  sweep:
+    dir: multirun/fig1b_acrobot_curves
+    subdir: ${algo.name}_seed${seed}
+  sweeper:
+    params:
+      algo: oscar,sindy_sac,sac
+      seed: range(10)
+  launcher:
+    n_jobs: -1               # joblib: one job per core

@@ -1,0 +1,29 @@
+# @package _global_
+# Figure 3a: OSCAR on Swing-up for ball scales lambda in {0.01, 0.1, 1.0}.
+# Run: oscar-train +experiment=fig3a_swingup_lambda            (the paper's 10 seeds)
+#      oscar-train +experiment=fig3a_swingup_lambda 'seed=range(5)' episodes=20
+# Jobs run in parallel with Hydra's joblib launcher (one job per core); on a cluster add
+# hydra/launcher=slurm or hydra/launcher=ray_cluster (conf/hydra/launcher). Every job writes to
+# multirun/fig3a_swingup_lambda/<job>; rerunning the same command continues each job from its last checkpoint
+# (resume=auto), so a larger episodes= extends a finished sweep.
+defaults:
+  - override /env: swingup
+  - override /algo: oscar
+  - override /hydra/launcher: joblib
+
+run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
+resume: auto
+checkpoint_every: 1
+progress: false
+
+hydra:
+  mode: MULTIRUN
+  sweep:
+    dir: multirun/fig3a_swingup_lambda
+    subdir: lambda${algo.ball.scale}_seed${seed}
+  sweeper:
+    params:
+      algo.ball.scale: 0.01,0.1,1.0
+      seed: range(10)
+  launcher:
+    n_jobs: -1               # joblib: one job per core
