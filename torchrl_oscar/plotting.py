@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.ticker import MaxNLocator
 
+from torchrl_oscar.analysis import RunResults, learning_curve
 from torchrl_oscar.training.records import read_results
 
-__all__ = ["plot_run", "plot_runs"]
+__all__ = ["plot_learning_curves", "plot_run", "plot_runs"]
 
 
 def plot_run(results_csv: Path, out_png: Path) -> Path:
@@ -61,6 +65,58 @@ def plot_runs(
     ax.set(xlabel="real episode", ylabel=what, title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png)
+    plt.close(fig)
+    return out_png
+
+
+def plot_learning_curves(
+    groups: dict[str, Sequence[RunResults]],
+    out_png: Path,
+    *,
+    title: str,
+    solved_return: float | None = None,
+) -> Path:
+    """Mean ± 1 std across seeds per real episode, one line per group (``label -> runs``).
+
+    Left: the training episodes' returns (the exploring policy). Right, where the runs were
+    evaluated: the deterministic policy's return. ``solved_return`` draws the task's bar.
+    """
+    rows = [row for runs in groups.values() for run in runs for row in run.rows]
+    evaluated = any(not math.isnan(row["eval_return"]) for row in rows)
+    panels = [("return", "training episodes (exploring policy)")]
+    if evaluated:
+        panels.append(("eval_return", "evaluation (deterministic policy)"))
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(6.0 * len(panels), 4.2), dpi=120, squeeze=False, sharey=True
+    )
+    for ax, (column, subtitle) in zip(axes[0], panels, strict=True):
+        for i, (label, runs) in enumerate(groups.items()):
+            curve = learning_curve(runs, column)
+            if curve.episodes.size == 0:
+                continue
+            color = f"C{i}"
+            n = (
+                f"{curve.count.min()}"
+                if curve.count.min() == curve.count.max()
+                else (f"{curve.count.min()}–{curve.count.max()}")
+            )
+            ax.plot(
+                curve.episodes, curve.mean, color=color, marker="o", ms=3, label=f"{label}, n = {n}"
+            )
+            low, high = curve.mean - curve.std, curve.mean + curve.std
+            ax.fill_between(curve.episodes, low, high, color=color, alpha=0.2)
+        if solved_return is not None:
+            ax.axhline(solved_return, color="k", ls=":", lw=1, label=f"solved ({solved_return:g})")
+        ax.set(xlabel="real episode", title=subtitle)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("return (mean ± 1 std across seeds)")
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(title)
     fig.tight_layout()
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@
 # (resume=auto), so a larger episodes= extends a finished sweep.
 defaults:
   - override /env: acrobot
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: joblib   # n_jobs=-1: one job per core
 
 run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 resume: auto
@@ -24,5 +24,3 @@ hydra:
     params:
       algo: oscar,sindy_sac,sac
       seed: range(10)
-  launcher:
-    n_jobs: -1               # joblib: one job per core

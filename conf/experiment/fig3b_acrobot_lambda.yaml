@@ -9,7 +9,7 @@
 defaults:
   - override /env: acrobot
   - override /algo: oscar
-  - override /hydra/launcher: joblib
+  - override /hydra/launcher: joblib   # n_jobs=-1: one job per core
 
 run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 resume: auto
@@ -25,5 +25,3 @@ hydra:
     params:
       algo.ball.scale: 0.01,0.1,1.0
       seed: range(10)
-  launcher:
-    n_jobs: -1               # joblib: one job per core

@@ -80,4 +80,5 @@ ACROBOT = Task(
     terminated_fn=_terminated,
     library_fn=_library,
     clamp_fn=_clamp,
+    solved_return=-100.0,  # gymnasium's reward_threshold of Acrobot-v1 (the discrete original)
 )

@@ -160,6 +160,8 @@ class Task:
         clamp_fn: ``next_obs -> next_obs``, the real simulator's own state clipping (e.g.
             MountainCar's wall and speed limit), or ``None`` where the simulator clips nothing
             we model. Used by the model env only when asked (``clamp_physics=True``).
+        solved_return: the return at which an episode counts as solving the task (reported as
+            "episodes until solved"), or ``None`` where the task has no such bar.
 
     Examples:
         >>> from torchrl_oscar.tasks import get_task
@@ -184,6 +186,7 @@ class Task:
     terminated_fn: StateFn
     library_fn: Callable[[], nn.Module]
     clamp_fn: StateFn | None = None
+    solved_return: float | None = None
 
     def __post_init__(self) -> None:
         n = self.obs_dim

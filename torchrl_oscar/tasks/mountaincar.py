@@ -72,4 +72,5 @@ MOUNTAINCAR = Task(
     terminated_fn=_terminated,
     library_fn=_library,
     clamp_fn=_clamp,
+    solved_return=90.0,  # gymnasium registers MountainCarContinuous-v0 with reward_threshold=90
 )

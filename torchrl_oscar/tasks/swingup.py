@@ -66,4 +66,6 @@ SWINGUP = Task(
     reward_fn=_reward,
     terminated_fn=_terminated,
     library_fn=_library,
+    # dm_control sets no bar; 800 of the maximal 1000 is the usual "swung up and balanced".
+    solved_return=800.0,
 )

@@ -1,0 +1,245 @@
+"""Experiment sweeps end to end: the per-figure configs, real tiny multiruns with the joblib and
+Ray launchers (then resumed), the Slurm launcher's config, and ``oscar-plot`` on their results."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra.utils import instantiate
+from PIL import Image
+from training_utils import TINY, TINY_MODEL
+
+from torchrl_oscar.analysis import (
+    GroupKey,
+    group_runs,
+    learning_curve,
+    load_runs,
+    summarize,
+)
+from torchrl_oscar.plot import main as plot_main
+from torchrl_oscar.training import CONF_DIR, compose, validate
+from torchrl_oscar.training.records import read_results
+
+EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+SWEEP_TINY = [*TINY, "logger=none"]  # seconds-long jobs; the sweep sets each job's run_dir
+
+
+def _sweep(experiment: str, sweep_dir: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """``oscar-train +experiment=...`` as a user runs it, with tiny budgets, into ``sweep_dir``."""
+    command = [
+        sys.executable,
+        "-m",
+        "torchrl_oscar.train",
+        f"+experiment={experiment}",
+        f"hydra.sweep.dir={sweep_dir}",
+        *SWEEP_TINY,
+        *overrides,
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done
+
+
+def test_every_paper_figure_has_an_experiment() -> None:
+    assert EXPERIMENTS == [
+        "fig1a_swingup_curves",
+        "fig1b_acrobot_curves",
+        "fig2a_mountaincar_curves",
+        "fig2b_mountaincar_lambda",
+        "fig3a_swingup_lambda",
+        "fig3b_acrobot_lambda",
+    ]
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_sweeps_the_papers_grid_with_resumable_job_folders(experiment) -> None:
+    cfg = compose([f"+experiment={experiment}"])
+    env = experiment.split("_")[1]
+    assert cfg.env.name == env
+    assert cfg.hydra.mode.name == "MULTIRUN"
+    assert cfg.hydra.launcher._target_.endswith("JoblibLauncher")
+    assert cfg.hydra.launcher.n_jobs == -1  # one job per core
+    assert cfg.hydra.sweep.dir == f"multirun/{experiment}"
+    assert cfg.resume == "auto" and cfg.checkpoint_every == 1
+    params = dict(cfg.hydra.sweeper.params)
+    assert params["seed"] == "range(10)"  # the paper's 10 seeds
+    if experiment.endswith("_curves"):
+        assert params["algo"] == "oscar,sindy_sac,sac"
+        jobs = [[f"algo={a}", f"seed={s}"] for a in ("oscar", "sindy_sac", "sac") for s in (0, 9)]
+    else:
+        assert cfg.algo.name == "oscar"
+        assert params["algo.ball.scale"] == "0.01,0.1,1.0"
+        jobs = [[f"algo.ball.scale={s}", "seed=0"] for s in (0.01, 0.1, 1.0)]
+    for job in jobs:  # each job of the grid is a valid run with the paper's settings
+        job_cfg = compose([f"+experiment={experiment}", *job])
+        validate(job_cfg)
+        paper = compose([f"env={env}", *job])
+        assert job_cfg.algo == paper.algo and job_cfg.episodes == paper.episodes
+
+
+@pytest.fixture(scope="module")
+def curves_sweep(tmp_path_factory) -> Path:
+    """A real MountainCar sweep on the joblib launcher: OSCAR and SAC, two seeds each (two
+    two-job sweeps into one folder: OSCAR's tiny model budget has no meaning for SAC)."""
+    sweep = tmp_path_factory.mktemp("sweep") / "fig2a"
+    common = ["seed=0,1", "hydra.launcher.n_jobs=2"]
+    _sweep("fig2a_mountaincar_curves", sweep, "algo=oscar", *common, *TINY_MODEL)
+    _sweep("fig2a_mountaincar_curves", sweep, "algo=sac", *common)
+    return sweep
+
+
+def test_joblib_sweep_writes_one_run_per_job_with_its_metadata(curves_sweep) -> None:
+    jobs = sorted(p.name for p in curves_sweep.iterdir() if p.is_dir())
+    assert jobs == ["oscar_seed0", "oscar_seed1", "sac_seed0", "sac_seed1"]
+    for job in jobs:
+        meta, rows = read_results(curves_sweep / job / "results.csv")
+        algo, seed = job.split("_seed")
+        assert (meta["env"], meta["algo"], meta["seed"]) == ("mountaincar", algo, seed)
+        assert meta["commit"] and meta["commit"] != "unknown"
+        assert [int(r["episode"]) for r in rows] == [1, 2]
+        assert (curves_sweep / job / "checkpoint" / "state.pt").is_file()
+    # different seeds are different runs
+    _, rows0 = read_results(curves_sweep / "sac_seed0" / "results.csv")
+    _, rows1 = read_results(curves_sweep / "sac_seed1" / "results.csv")
+    assert rows0[0]["return"] != rows1[0]["return"]
+
+
+def test_rerunning_a_sweep_with_more_episodes_continues_every_job(curves_sweep, tmp_path) -> None:
+    sweep = tmp_path / "fig2a"
+    shutil.copytree(curves_sweep, sweep)
+    _, before = read_results(sweep / "sac_seed1" / "results.csv")
+    _sweep("fig2a_mountaincar_curves", sweep, "algo=sac", "seed=0,1", "episodes=3")
+    for seed in (0, 1):
+        job = sweep / f"sac_seed{seed}"
+        _, rows = read_results(job / "results.csv")
+        assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+        assert (job / "config_resumed.yaml").exists()
+    _, after = read_results(sweep / "sac_seed1" / "results.csv")
+    assert after[:2] == before  # the finished episodes are kept, not rerun
+
+
+def test_ray_launcher_runs_a_two_job_sweep_on_a_local_ray_instance(tmp_path) -> None:
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+    sweep = tmp_path / "ray"
+    _sweep(
+        "fig2a_mountaincar_curves",
+        sweep,
+        "hydra/launcher=ray_cluster",
+        "hydra.launcher.ray.init.address=null",  # a local instance instead of a cluster
+        "++hydra.launcher.ray.init.num_cpus=2",
+        "++hydra.launcher.ray.init.include_dashboard=false",
+        "algo=sac",
+        "seed=0,1",
+    )
+    for seed in (0, 1):
+        meta, rows = read_results(sweep / f"sac_seed{seed}" / "results.csv")
+        assert meta["seed"] == str(seed) and len(rows) == 2
+
+
+def test_slurm_launcher_config_composes_and_instantiates() -> None:
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    cfg = compose(["+experiment=fig2a_mountaincar_curves", "hydra/launcher=slurm", "threads=2"])
+    launcher_cfg = cfg.hydra.launcher
+    assert launcher_cfg._target_.endswith("SlurmLauncher")
+    assert launcher_cfg.cpus_per_task == 2  # follows the run's torch threads
+    assert launcher_cfg.max_num_timeout > 0  # requeued jobs resume from their checkpoint
+    launcher = instantiate(launcher_cfg)
+    assert type(launcher).__name__ == "SlurmLauncher"
+    assert launcher.params["cpus_per_task"] == 2
+
+
+def test_ray_cluster_config_reads_the_cluster_address(monkeypatch) -> None:
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")
+    cfg = compose(["+experiment=fig1b_acrobot_curves", "hydra/launcher=ray_cluster"])
+    assert cfg.hydra.launcher.ray.init.address == "10.0.0.1:6379"
+    assert cfg.hydra.launcher.ray.remote.num_cpus == cfg.threads
+
+
+def test_learning_curve_is_the_across_seed_mean_and_std(curves_sweep) -> None:
+    groups = group_runs(load_runs([curves_sweep]))
+    assert list(groups) == [GroupKey("mountaincar", "oscar", 0.1), GroupKey("mountaincar", "sac")]
+    for runs in groups.values():
+        returns = np.array([[row["return"] for row in run.rows] for run in runs])
+        curve = learning_curve(runs)
+        np.testing.assert_array_equal(curve.episodes, [1, 2])
+        np.testing.assert_allclose(curve.mean, returns.mean(axis=0))
+        np.testing.assert_allclose(curve.std, returns.std(axis=0))
+        np.testing.assert_array_equal(curve.count, [2, 2])
+        evaluation = learning_curve(runs, "eval_return")
+        assert evaluation.episodes.size == 2  # eval_every=1 in the tiny budget
+
+
+def test_summary_finds_the_first_episode_that_reaches_the_bar(curves_sweep) -> None:
+    runs = group_runs(load_runs([curves_sweep]))[GroupKey("mountaincar", "sac")]
+    best = [max(max(r["return"], r["eval_return"]) for r in run.rows) for run in runs]
+    summary = summarize(runs[0].key, runs, solved_return=min(best))
+    expected = [
+        next(int(r["episode"]) for r in run.rows if max(r["return"], r["eval_return"]) >= min(best))
+        for run in runs
+    ]
+    assert list(summary.solved_at) == expected
+    assert summarize(runs[0].key, runs, solved_return=max(best) + 1).solved_at == (None, None)
+    assert summary.final_return == tuple(run.rows[-1]["return"] for run in runs)
+    assert summary.seconds_per_episode > 0
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    with Image.open(path) as image:
+        return image.size
+
+
+def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, capsys) -> None:
+    plot_main([str(curves_sweep), "--out", str(tmp_path / "img"), "--table", str(tmp_path / "t.md")])
+    png = tmp_path / "img" / "mountaincar.png"
+    assert png.stat().st_size > 20_000
+    width, height = _png_size(png)
+    assert width > 1000 and height > 400  # two panels: training and evaluation
+    table = (tmp_path / "t.md").read_text()
+    assert "| MountainCar | OSCAR (λ = 0.1) | 2 | 2 |" in table
+    assert "| MountainCar | SAC | 2 | 2 |" in table
+    assert "0/2 seeds ≥ 90" in table or "1/2 seeds ≥ 90" in table or "2/2 seeds ≥ 90" in table
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_oscar_plot_draws_a_lambda_ablation_from_a_real_sweep(tmp_path) -> None:
+    sweep = tmp_path / "fig2b"
+    _sweep(
+        "fig2b_mountaincar_lambda",
+        sweep,
+        "algo.ball.scale=0.01,1.0",
+        "seed=0",
+        "hydra.launcher.n_jobs=2",
+        *TINY_MODEL,
+    )
+    assert sorted(p.name for p in sweep.iterdir() if p.is_dir()) == [
+        "lambda0.01_seed0",
+        "lambda1.0_seed0",
+    ]
+    groups = group_runs(load_runs([sweep]))
+    assert [k.label for k in groups] == ["OSCAR (λ = 0.01)", "OSCAR (λ = 1)"]
+    plot_main([str(sweep)])
+    assert (sweep / "mountaincar.png").stat().st_size > 20_000
+
+
+def test_oscar_plot_errors_name_the_problem(tmp_path, curves_sweep) -> None:
+    with pytest.raises(SystemExit):
+        plot_main([str(tmp_path / "missing")])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no results.csv below"):
+        load_runs([tmp_path / "empty"])
+    copy = tmp_path / "twice"
+    shutil.copytree(curves_sweep / "sac_seed0", copy / "a")
+    shutil.copytree(curves_sweep / "sac_seed0", copy / "b")
+    with pytest.raises(ValueError, match=r"seeds \[0\] twice"):
+        group_runs(load_runs([copy]))
+    bare = tmp_path / "bare" / "results.csv"
+    bare.parent.mkdir()
+    bare.write_text("episode,env_steps,return,length,wall_s,eval_return\n1,10,1.0,10,1.0,\n")
+    with pytest.raises(ValueError, match="metadata"):
+        load_runs([bare])
