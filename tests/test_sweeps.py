@@ -195,12 +195,13 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, capsys) -> None:
-    plot_main([str(curves_sweep), "--out", str(tmp_path / "img"), "--table", str(tmp_path / "t.md")])
-    png = tmp_path / "img" / "mountaincar.png"
+    out, table_md = tmp_path / "img", tmp_path / "t.md"
+    plot_main([str(curves_sweep), "--out", str(out), "--table", str(table_md)])
+    png = out / "mountaincar.png"
     assert png.stat().st_size > 20_000
     width, height = _png_size(png)
     assert width > 1000 and height > 400  # two panels: training and evaluation
-    table = (tmp_path / "t.md").read_text()
+    table = table_md.read_text()
     assert "| MountainCar | OSCAR (λ = 0.1) | 2 | 2 |" in table
     assert "| MountainCar | SAC | 2 | 2 |" in table
     assert "0/2 seeds ≥ 90" in table or "1/2 seeds ≥ 90" in table or "2/2 seeds ≥ 90" in table
