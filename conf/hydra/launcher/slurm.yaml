@@ -1,5 +1,5 @@
 # Slurm through Hydra's submitit launcher (pip install 'torchrl_oscar[cluster]'): the sweep
-# becomes one job array, one single-threaded CPU task per run.
+# becomes one job array, one CPU task per run (with the run's `threads` cores).
 #   oscar-train +experiment=fig2a_mountaincar_curves hydra/launcher=slurm \
 #     hydra.launcher.partition=cpu hydra.launcher.timeout_min=600
 # A job that hits its time limit is requeued (max_num_timeout) and, with the experiments'
@@ -8,8 +8,8 @@ defaults:
   - submitit_slurm
   - _self_
 
-cpus_per_task: ${threads}    # the run's torch threads
-mem_gb: 8                     # a MountainCar OSCAR run peaks at ~2 GiB
+cpus_per_task: ${threads}     # the run's torch threads
+mem_gb: 4                     # a MountainCar OSCAR job used 0.6 GiB here (docs/results.md)
 timeout_min: 720              # MountainCar OSCAR: ~150 s per episode on one core
 max_num_timeout: 5
 array_parallelism: 256
