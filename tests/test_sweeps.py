@@ -3,6 +3,8 @@ Ray launchers (then resumed), the Slurm launcher's config, and ``oscar-plot`` on
 
 from __future__ import annotations
 
+import math
+import os
 import shutil
 import subprocess
 import sys
@@ -16,6 +18,7 @@ from training_utils import TINY, TINY_MODEL
 
 from torchrl_oscar.analysis import (
     GroupKey,
+    RunResults,
     group_runs,
     learning_curve,
     load_runs,
@@ -40,7 +43,10 @@ def _sweep(experiment: str, sweep_dir: Path, *overrides: str) -> subprocess.Comp
         *SWEEP_TINY,
         *overrides,
     ]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # no outside cluster
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=600, check=False, env=env
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return done
 
@@ -169,7 +175,7 @@ def test_learning_curve_is_the_across_seed_mean_and_std(curves_sweep) -> None:
         curve = learning_curve(runs)
         np.testing.assert_array_equal(curve.episodes, [1, 2])
         np.testing.assert_allclose(curve.mean, returns.mean(axis=0))
-        np.testing.assert_allclose(curve.std, returns.std(axis=0))
+        np.testing.assert_allclose(curve.std, returns.std(axis=0, ddof=1))
         np.testing.assert_array_equal(curve.count, [2, 2])
         evaluation = learning_curve(runs, "eval_return")
         assert evaluation.episodes.size == 2  # eval_every=1 in the tiny budget
@@ -186,7 +192,8 @@ def test_summary_finds_the_first_episode_that_reaches_the_bar(curves_sweep) -> N
     assert list(summary.solved_at) == expected
     assert summarize(runs[0].key, runs, solved_return=max(best) + 1).solved_at == (None, None)
     assert summary.final_return == tuple(run.rows[-1]["return"] for run in runs)
-    assert summary.seconds_per_episode > 0
+    walls = [(run.rows[-1]["wall_s"] - run.rows[0]["wall_s"]) / (len(run.rows) - 1) for run in runs]
+    assert summary.seconds_per_episode == pytest.approx(np.mean(walls))
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -204,7 +211,13 @@ def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, c
     table = table_md.read_text()
     assert "| MountainCar | OSCAR (λ = 0.1) | 2 | 2 |" in table
     assert "| MountainCar | SAC | 2 | 2 |" in table
-    assert "0/2 seeds ≥ 90" in table or "1/2 seeds ≥ 90" in table or "2/2 seeds ≥ 90" in table
+    for algo, label in (("oscar", "OSCAR (λ = 0.1)"), ("sac", "SAC")):
+        solved = 0
+        for seed in (0, 1):
+            _, rows = read_results(curves_sweep / f"{algo}_seed{seed}" / "results.csv")
+            solved += any(max(r["return"], r["eval_return"]) >= 90 for r in rows)
+        line = next(line for line in table.splitlines() if f"| {label} |" in line)
+        assert f"{solved}/2 seeds ≥ 90" in line
     assert "wrote" in capsys.readouterr().out
 
 
@@ -228,9 +241,10 @@ def test_oscar_plot_draws_a_lambda_ablation_from_a_real_sweep(tmp_path) -> None:
     assert (sweep / "mountaincar.png").stat().st_size > 20_000
 
 
-def test_oscar_plot_errors_name_the_problem(tmp_path, curves_sweep) -> None:
+def test_oscar_plot_errors_name_the_problem(tmp_path, curves_sweep, capsys) -> None:
     with pytest.raises(SystemExit):
         plot_main([str(tmp_path / "missing")])
+    assert "missing does not exist" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="no results.csv below"):
         load_runs([tmp_path / "empty"])
@@ -244,3 +258,62 @@ def test_oscar_plot_errors_name_the_problem(tmp_path, curves_sweep) -> None:
     bare.write_text("episode,env_steps,return,length,wall_s,eval_return\n1,10,1.0,10,1.0,\n")
     with pytest.raises(ValueError, match="metadata"):
         load_runs([bare])
+
+
+def _hand_made(seed: int, returns: list[float], evals: dict[int, float]) -> RunResults:
+    """A run with given returns (the statistics' own unit test, not a plotted result)."""
+    rows = tuple(
+        {
+            "episode": float(e),
+            "return": r,
+            "eval_return": evals.get(e, math.nan),
+            "wall_s": 10.0 * e,
+        }
+        for e, r in enumerate(returns, start=1)
+    )
+    return RunResults(Path(f"s{seed}"), GroupKey("mountaincar", "sac"), seed, "abc", rows)
+
+
+def test_learning_curve_of_unequal_runs_keeps_the_episodes_every_seed_reached() -> None:
+    runs = [
+        _hand_made(0, [1.0, 2.0, 3.0], {2: 5.0}),
+        _hand_made(1, [3.0, 6.0, 9.0, 12.0], {2: 7.0}),
+    ]
+    curve = learning_curve(runs)
+    np.testing.assert_array_equal(curve.episodes, [1, 2, 3])
+    np.testing.assert_allclose(curve.mean, [2.0, 4.0, 6.0])
+    np.testing.assert_allclose(curve.std, np.std([[1, 2, 3], [3, 6, 9]], axis=0, ddof=1))
+    partial = learning_curve(runs, every_seed=False)
+    np.testing.assert_array_equal(partial.episodes, [1, 2, 3, 4])
+    np.testing.assert_array_equal(partial.count, [2, 2, 2, 1])
+    assert math.isnan(partial.std[-1])  # one seed: no spread to show
+    evaluation = learning_curve(runs, "eval_return")
+    np.testing.assert_array_equal(evaluation.episodes, [2])
+    np.testing.assert_allclose(evaluation.mean, [6.0])
+
+
+def test_summary_row_counts_unsolved_seeds_in_the_median() -> None:
+    runs = [
+        _hand_made(0, [0.0, 95.0, 0.0], {}),
+        _hand_made(1, [0.0, 0.0, 0.0], {3: 91.0}),
+        _hand_made(2, [0.0, 0.0, 0.0], {}),
+    ]
+    summary = summarize(runs[0].key, runs, solved_return=90.0)
+    assert summary.solved_at == (2, 3, None)
+    assert summary.seconds_per_episode == 10.0
+    cells = summary.row(90.0)
+    assert cells[4] == "2/3 seeds ≥ 90; median episode 3, first 2"
+    assert cells[5] == "0.0 ± 0.0" and cells[6] == "91.0"
+    none_solved = summarize(runs[2].key, runs[2:], solved_return=90.0).row(90.0)
+    assert none_solved[4] == "0/1 seeds ≥ 90; not within 3 episodes"
+    assert summarize(runs[0].key, runs, solved_return=None).row(None)[4] == "—"
+    one_solved_of_three = summarize(runs[0].key, [runs[0], runs[2], runs[2]], 90.0)
+    assert one_solved_of_three.row(90.0)[4].startswith("1/3 seeds ≥ 90; median episode > 3")
+
+
+def test_overlapping_roots_read_each_run_once(curves_sweep) -> None:
+    once = load_runs([curves_sweep])
+    twice = load_runs(
+        [curves_sweep, curves_sweep / "sac_seed0", curves_sweep / "sac_seed0" / "results.csv"]
+    )
+    assert [r.path for r in twice] == [r.path for r in once]

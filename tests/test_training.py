@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import shutil
 
 import pytest
 from training_utils import tiny
@@ -131,3 +132,44 @@ def test_plot_runs_draws_real_results(tmp_path) -> None:
             runs, tmp_path / f"curves_{evaluation}.png", title="t", evaluation=evaluation
         )
         assert png.stat().st_size > 10_000
+
+
+def test_rerunning_a_finished_run_changes_nothing(tmp_path, capsys) -> None:
+    overrides = tiny("sac", "mountaincar", tmp_path, "resume=auto")
+    run(compose(overrides))
+    results = (tmp_path / "results.csv").read_text()
+    again = run(compose(overrides))
+    assert again.returns == []
+    assert "all 2 episodes done already" in capsys.readouterr().out
+    rows = [line for line in (tmp_path / "results.csv").read_text().splitlines()]
+    assert [r for r in rows if not r.startswith("#")] == [
+        r for r in results.splitlines() if not r.startswith("#")
+    ]
+
+
+def test_resume_refuses_other_settings(tmp_path) -> None:
+    run(compose(tiny("oscar", "mountaincar", tmp_path)))
+    changed = tiny("oscar", "mountaincar", tmp_path, "resume=auto", "episodes=3")
+    with pytest.raises(ConfigError, match=r"algo.ball.scale: 0.1 -> 0.3"):
+        run(compose([*changed, "algo.ball.scale=0.3"]))
+    run(compose(changed))  # a longer run is a continuation
+    meta, rows = read_results(tmp_path / "results.csv")
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+    assert any(key.startswith("resumed after episode 2") for key in meta)
+
+
+def test_resume_auto_recovers_a_checkpoint_cut_between_its_renames(tmp_path) -> None:
+    run(compose(tiny("sac", "mountaincar", tmp_path)))
+    (tmp_path / "checkpoint").rename(tmp_path / "checkpoint.old")  # crash after the 1st rename
+    (tmp_path / "checkpoint").mkdir()  # and a half-written new one
+    resumed = run(compose(tiny("sac", "mountaincar", tmp_path, "resume=auto", "episodes=3")))
+    assert len(resumed.returns) == 1
+    assert not (tmp_path / "checkpoint.old").exists()
+
+
+def test_resume_auto_without_a_checkpoint_warns_and_starts_afresh(tmp_path) -> None:
+    run(compose(tiny("sac", "mountaincar", tmp_path)))
+    shutil.rmtree(tmp_path / "checkpoint")
+    with pytest.warns(UserWarning, match="no checkpoint; starting it afresh"):
+        fresh = run(compose(tiny("sac", "mountaincar", tmp_path, "resume=auto")))
+    assert len(fresh.returns) == 2

@@ -85,6 +85,7 @@ def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
         if not root.exists():
             raise FileNotFoundError(f"{root} does not exist (a results.csv or a sweep folder)")
         files += [root] if root.is_file() else sorted(root.rglob("results.csv"))
+    files = list(dict.fromkeys(f.resolve() for f in files))  # overlapping roots: read once
     if not files:
         raise FileNotFoundError(f"no results.csv below {', '.join(map(str, roots))}")
     runs = []
@@ -140,24 +141,29 @@ class Curve:
     count: np.ndarray
 
 
-def learning_curve(runs: Sequence[RunResults], column: str = "return") -> Curve:
-    """Across-seed mean and population std of ``column`` per real episode.
+def learning_curve(
+    runs: Sequence[RunResults], column: str = "return", *, every_seed: bool = True
+) -> Curve:
+    """Across-seed mean and sample std (``ddof=1``; NaN for one seed) of ``column`` per episode.
 
-    Episodes where ``column`` is empty (e.g. ``eval_return`` between evaluations) are left out;
-    at each episode the statistics use the seeds that have a value there, counted in ``count``.
+    Episodes where ``column`` is empty (e.g. ``eval_return`` between evaluations) are left out.
+    With ``every_seed`` (the default) the curve keeps only the episodes that every run has a
+    value at, so a mean never silently changes which seeds it averages (an unfinished sweep,
+    or runs that stopped at ``stop_at_return``, end the curve); otherwise each episode uses
+    the seeds that have it, counted in ``count``.
     """
     values: dict[int, list[float]] = defaultdict(list)
     for run in runs:
         for row in run.rows:
             if not math.isnan(row[column]):
                 values[int(row["episode"])].append(row[column])
-    episodes = np.array(sorted(values), dtype=int)
+    episodes = [e for e in sorted(values) if not every_seed or len(values[e]) == len(runs)]
     stacked = [np.array(values[e]) for e in episodes]
     return Curve(
-        episodes=episodes,
+        episodes=np.array(episodes, dtype=int),
         mean=np.array([v.mean() for v in stacked]),
-        std=np.array([v.std() for v in stacked]),
-        count=np.array([v.size for v in stacked]),
+        std=np.array([v.std(ddof=1) if v.size > 1 else np.nan for v in stacked]),
+        count=np.array([v.size for v in stacked], dtype=int),
     )
 
 
@@ -173,11 +179,14 @@ class GroupSummary:
     final_eval_return: tuple[float, ...]
     seconds_per_episode: float
 
-    def _mean_std(self, values: Sequence[float]) -> str:
+    @staticmethod
+    def _mean_std(values: Sequence[float]) -> str:
         values = [v for v in values if not math.isnan(v)]
         if not values:
             return "—"
-        return f"{np.mean(values):.1f} ± {np.std(values):.1f}"
+        if len(values) == 1:
+            return f"{values[0]:.1f}"
+        return f"{np.mean(values):.1f} ± {np.std(values, ddof=1):.1f}"
 
     def row(self, solved_return: float | None) -> list[str]:
         """Markdown table cells (see :func:`summary_table` for the columns)."""
@@ -188,10 +197,15 @@ class GroupSummary:
         else:
             hits = [e for e in self.solved_at if e is not None]
             solved = f"{len(hits)}/{len(self.seeds)} seeds ≥ {solved_return:g}"
-            if hits:
-                solved += f"; episode {int(np.median(hits))} (median), {min(hits)}–{max(hits)}"
+            if not hits:
+                solved += f"; not within {max(self.episodes)} episodes"
             else:
-                solved += f"; not within {min(self.episodes)}"
+                # unsolved seeds count as "later than their budget", so the median is over all
+                ranked = sorted(float(e) if e is not None else math.inf for e in self.solved_at)
+                median = float(np.median(ranked))
+                median_text = f"{median:g}" if math.isfinite(median) else f"> {min(span)}"
+                solved += f"; median episode {median_text}, first {min(hits)}"
+        seconds = self.seconds_per_episode
         return [
             ENV_LABELS.get(self.key.env, self.key.env),
             self.key.label,
@@ -200,7 +214,7 @@ class GroupSummary:
             solved,
             self._mean_std(self.final_return),
             self._mean_std(self.final_eval_return),
-            f"{self.seconds_per_episode:.0f}",
+            f"{seconds:.0f}" if math.isfinite(seconds) else "—",
         ]
 
 
@@ -223,7 +237,8 @@ def summarize(
     key: GroupKey, runs: Sequence[RunResults], solved_return: float | None
 ) -> GroupSummary:
     """Per seed: the first solving episode, the last training and evaluation returns; and the
-    mean wall time of an episode after the first (the random warm-up, which trains nothing)."""
+    mean wall time per episode after the first (episode 1 is a random warm-up that trains
+    nothing in the paper's settings), evaluations and checkpoints included."""
     per_episode = [
         (run.column("wall_s")[-1] - run.column("wall_s")[0]) / (run.episodes - 1)
         for run in runs
@@ -249,7 +264,7 @@ def summary_table(
         "algorithm",
         "seeds",
         "episodes",
-        "solved (training or evaluation return ≥ bar)",
+        "solved: seeds whose training or evaluation return reached the bar once",
         "final training return",
         "last evaluation return",
         "s / episode",

@@ -89,6 +89,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     commits = sorted({r.commit for r in runs})
     print(table)
     print(f"\n{len(runs)} runs, commits {', '.join(commits)}")
+    if len(commits) > 1:
+        print("note: the runs come from different commits (the results.csv '# commit' lines)")
     for png in pngs:
         print(f"wrote {png}")
 

@@ -80,7 +80,8 @@ def plot_learning_curves(
     title: str,
     solved_return: float | None = None,
 ) -> Path:
-    """Mean ± 1 std across seeds per real episode, one line per group (``label -> runs``).
+    """Mean ± 1 std across seeds per real episode, one line per group (``label -> runs``),
+    over the episodes every seed of the group reached (see :func:`learning_curve`).
 
     Left: the training episodes' returns (the exploring policy). Right, where the runs were
     evaluated: the deterministic policy's return. ``solved_return`` draws the task's bar.
@@ -99,14 +100,8 @@ def plot_learning_curves(
             if curve.episodes.size == 0:
                 continue
             color = f"C{i}"
-            n = (
-                f"{curve.count.min()}"
-                if curve.count.min() == curve.count.max()
-                else (f"{curve.count.min()}–{curve.count.max()}")
-            )
-            ax.plot(
-                curve.episodes, curve.mean, color=color, marker="o", ms=3, label=f"{label}, n = {n}"
-            )
+            label_n = f"{label}, {len(runs)} seed{'s' if len(runs) > 1 else ''}"
+            ax.plot(curve.episodes, curve.mean, color=color, marker="o", ms=3, label=label_n)
             low, high = curve.mean - curve.std, curve.mean + curve.std
             ax.fill_between(curve.episodes, low, high, color=color, alpha=0.2)
         if solved_return is not None:

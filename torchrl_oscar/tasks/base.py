@@ -160,8 +160,9 @@ class Task:
         clamp_fn: ``next_obs -> next_obs``, the real simulator's own state clipping (e.g.
             MountainCar's wall and speed limit), or ``None`` where the simulator clips nothing
             we model. Used by the model env only when asked (``clamp_physics=True``).
-        solved_return: the return at which an episode counts as solving the task (reported as
-            "episodes until solved"), or ``None`` where the task has no such bar.
+        solved_return: the bar for "episodes until solved": the first real episode whose return
+            (training or evaluation) reaches it; ``None`` where the task has no such bar.
+            Gymnasium's ``reward_threshold`` bars average 100 episodes; ours is one episode.
 
     Examples:
         >>> from torchrl_oscar.tasks import get_task

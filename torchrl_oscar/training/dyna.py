@@ -32,7 +32,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
 from torchrl_oscar.tasks import get_task
-from torchrl_oscar.training.config import validate
+from torchrl_oscar.training.config import ConfigError, validate
 from torchrl_oscar.training.factories import (
     REAL_KEYS,
     Components,
@@ -43,6 +43,7 @@ from torchrl_oscar.training.factories import (
 from torchrl_oscar.training.records import (
     ResultsWriter,
     load_checkpoint,
+    recover_checkpoint,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -97,6 +98,7 @@ def run(cfg: DictConfig) -> RunSummary:
     state = {"episode": 0, "env_steps": 0, "wall_s": 0.0}
     saved = None
     if resume:
+        _check_same_run(run_dir / "config.yaml", cfg)
         saved = load_checkpoint(
             run_dir / "checkpoint", {"real": c.real_buffer, "imagined": c.imagined_buffer}
         )
@@ -106,9 +108,15 @@ def run(cfg: DictConfig) -> RunSummary:
     OmegaConf.save(
         _without_hydra(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml")
     )
-    results = ResultsWriter(run_dir / "results.csv", _metadata(cfg), resume=resume)
+    metadata = _metadata(cfg)
+    results = ResultsWriter(run_dir / "results.csv", metadata, resume=resume)
     if resume:
         results.truncate_after(state["episode"])
+        results.note(f"resumed after episode {state['episode']}", f"commit {metadata['commit']}")
+    if state["episode"] >= cfg.episodes:
+        results.close()
+        print(f"{run_dir}: all {state['episode']} episodes done already (episodes={cfg.episodes})")
+        return RunSummary(run_dir=run_dir)
     logger = make_logger(cfg, run_dir)
     if logger is not None and not resume:
         logger.log_hparams(_without_hydra(cfg))
@@ -379,9 +387,57 @@ def _resuming(resume: str | None, run_dir: Path) -> bool:
     """
     if resume is None:
         return False
+    recover_checkpoint(run_dir / "checkpoint")
     if str(resume) == "auto":
-        return (run_dir / "checkpoint" / "state.pt").is_file()
+        found = (run_dir / "checkpoint" / "state.pt").is_file()
+        if not found and (run_dir / "results.csv").is_file():
+            warnings.warn(
+                f"resume=auto: {run_dir} has results.csv but no checkpoint; starting it afresh",
+                stacklevel=2,
+            )
+        return found
     return True
+
+
+# What a resumed run may change: its length, where and how it reports, and its speed knobs.
+RESUMABLE_CHANGES = (
+    "episodes",
+    "resume",
+    "run_dir",
+    "progress",
+    "checkpoint_every",
+    "threads",
+    "device",
+    "logger",
+    "stop_at_return",
+)
+
+
+def _flatten(node: object, prefix: str = "") -> dict[str, object]:
+    if isinstance(node, dict):
+        out: dict[str, object] = {}
+        for key, value in node.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def _check_same_run(saved_config: Path, cfg: DictConfig) -> None:
+    """Refuse to continue a run under different settings (its results would mix two runs)."""
+    if not saved_config.is_file():
+        return  # a run from before config.yaml was written: nothing to compare
+    before = _flatten(OmegaConf.to_container(OmegaConf.load(saved_config)))
+    now = _flatten(OmegaConf.to_container(_without_hydra(cfg)))
+    changed = [
+        f"{key}: {before.get(key, '<absent>')!r} -> {now.get(key, '<absent>')!r}"
+        for key in sorted(set(before) | set(now))
+        if before.get(key) != now.get(key) and key.split(".")[0] not in RESUMABLE_CHANGES
+    ]
+    if changed:
+        raise ConfigError(
+            f"resume: {saved_config.parent} was trained with other settings ({'; '.join(changed)});"
+            f" a resumed run may change only {', '.join(RESUMABLE_CHANGES)}"
+        )
 
 
 def _metadata(cfg: DictConfig) -> dict[str, object]:

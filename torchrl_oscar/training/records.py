@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["RESULT_COLUMNS", "ResultsWriter", "load_checkpoint", "save_checkpoint"]
+__all__ = [
+    "RESULT_COLUMNS",
+    "ResultsWriter",
+    "load_checkpoint",
+    "recover_checkpoint",
+    "save_checkpoint",
+]
 
 RESULT_COLUMNS = ("episode", "env_steps", "return", "length", "wall_s", "eval_return")
 
@@ -44,6 +50,11 @@ class ResultsWriter:
         self._writer.writerow({k: row.get(k, "") for k in RESULT_COLUMNS})
         self._file.flush()
         os.fsync(self._file.fileno())
+
+    def note(self, key: str, value: object) -> None:
+        """A ``# key: value`` line among the rows (e.g. where a resumed run continued)."""
+        self._file.write(f"# {key}: {value}\n")
+        self._file.flush()
 
     def truncate_after(self, episode: int) -> None:
         """Drop rows past ``episode`` (rows written after the checkpoint being resumed)."""
@@ -120,6 +131,17 @@ def save_checkpoint(directory: Path, state: dict[str, Any], buffers: dict[str, A
     tmp.rename(directory)
     if old.exists():
         shutil.rmtree(old)
+
+
+def recover_checkpoint(directory: Path) -> None:
+    """Put back the previous checkpoint if a crash fell between :func:`save_checkpoint`'s two
+    renames (the new one may be incomplete, the old one is whole)."""
+    directory = Path(directory)
+    old = directory.with_name(directory.name + ".old")
+    if not (directory / "state.pt").is_file() and (old / "state.pt").is_file():
+        if directory.exists():
+            shutil.rmtree(directory)
+        old.rename(directory)
 
 
 def load_checkpoint(directory: Path, buffers: dict[str, Any]) -> dict[str, Any]:

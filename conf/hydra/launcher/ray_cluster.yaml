@@ -4,7 +4,7 @@
 #   ray start --address=<head>:6379
 #   oscar-train +experiment=fig2a_mountaincar_curves hydra/launcher=ray_cluster
 # The address comes from RAY_ADDRESS (default "auto": the cluster this machine belongs to);
-# hydra.launcher.ray.init.address=null starts a local Ray instance instead.
+# With RAY_ADDRESS unset, hydra.launcher.ray.init.address=null starts a local Ray instance.
 defaults:
   - ray
   - _self_
