@@ -81,10 +81,12 @@ def plot_learning_curves(
     solved_return: float | None = None,
 ) -> Path:
     """Mean ± 1 std across seeds per real episode, one line per group (``label -> runs``),
-    over the episodes every seed of the group reached (see :func:`learning_curve`).
+    over the episodes every seed of the group reached (see :func:`learning_curve`); each seed
+    is drawn thin behind its mean (returns such as MountainCar's are far from Gaussian).
 
     Left: the training episodes' returns (the exploring policy). Right, where the runs were
-    evaluated: the deterministic policy's return. ``solved_return`` draws the task's bar.
+    evaluated: the deterministic policy's return, with ±1 std error bars (evaluations are
+    sparse). ``solved_return`` draws the task's bar.
     """
     rows = [row for runs in groups.values() for run in runs for row in run.rows]
     evaluated = any(not math.isnan(row["eval_return"]) for row in rows)
@@ -92,7 +94,13 @@ def plot_learning_curves(
     if evaluated:
         panels.append(("eval_return", "evaluation (deterministic policy)"))
     fig, axes = plt.subplots(
-        1, len(panels), figsize=(6.0 * len(panels), 4.2), dpi=120, squeeze=False, sharey=True
+        1,
+        len(panels),
+        figsize=(6.0 * len(panels), 4.2),
+        dpi=120,
+        squeeze=False,
+        sharex=True,
+        sharey=True,
     )
     for ax, (column, subtitle) in zip(axes[0], panels, strict=True):
         for i, (label, runs) in enumerate(groups.items()):
@@ -100,10 +108,26 @@ def plot_learning_curves(
             if curve.episodes.size == 0:
                 continue
             color = f"C{i}"
+            for run in runs:
+                points = [(r["episode"], r[column]) for r in run.rows if not math.isnan(r[column])]
+                marker = "." if column == "eval_return" else None  # sparse: show every point
+                ax.plot(*zip(*points, strict=True), color=color, lw=0.7, alpha=0.3, marker=marker)
             label_n = f"{label}, {len(runs)} seed{'s' if len(runs) > 1 else ''}"
-            ax.plot(curve.episodes, curve.mean, color=color, marker="o", ms=3, label=label_n)
-            low, high = curve.mean - curve.std, curve.mean + curve.std
-            ax.fill_between(curve.episodes, low, high, color=color, alpha=0.2)
+            if column == "return":
+                ax.plot(curve.episodes, curve.mean, color=color, marker="o", ms=3, label=label_n)
+                low, high = curve.mean - curve.std, curve.mean + curve.std
+                ax.fill_between(curve.episodes, low, high, color=color, alpha=0.2)
+            else:
+                ax.errorbar(
+                    curve.episodes,
+                    curve.mean,
+                    yerr=curve.std,
+                    color=color,
+                    marker="s",
+                    ms=4,
+                    capsize=4,
+                    label=label_n,
+                )
         if solved_return is not None:
             ax.axhline(solved_return, color="k", ls=":", lw=1, label=f"solved ({solved_return:g})")
         ax.set(xlabel="real episode", title=subtitle)
