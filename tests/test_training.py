@@ -140,11 +140,9 @@ def test_rerunning_a_finished_run_changes_nothing(tmp_path, capsys) -> None:
     results = (tmp_path / "results.csv").read_text()
     again = run(compose(overrides))
     assert again.returns == []
-    assert "all 2 episodes done already" in capsys.readouterr().out
-    rows = [line for line in (tmp_path / "results.csv").read_text().splitlines()]
-    assert [r for r in rows if not r.startswith("#")] == [
-        r for r in results.splitlines() if not r.startswith("#")
-    ]
+    assert "all 2 episodes done (episodes=2)" in capsys.readouterr().out
+    assert (tmp_path / "results.csv").read_text() == results
+    assert not (tmp_path / "config_resumed.yaml").exists()
 
 
 def test_resume_refuses_other_settings(tmp_path) -> None:

@@ -104,6 +104,9 @@ def run(cfg: DictConfig) -> RunSummary:
         )
         _restore(c, saved)
         state.update(saved["counters"])
+        if state["episode"] >= cfg.episodes:  # a sweep rerun over finished jobs: leave them be
+            print(f"{run_dir}: all {state['episode']} episodes done (episodes={cfg.episodes})")
+            return RunSummary(run_dir=run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(
         _without_hydra(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml")
@@ -113,10 +116,6 @@ def run(cfg: DictConfig) -> RunSummary:
     if resume:
         results.truncate_after(state["episode"])
         results.note(f"resumed after episode {state['episode']}", f"commit {metadata['commit']}")
-    if state["episode"] >= cfg.episodes:
-        results.close()
-        print(f"{run_dir}: all {state['episode']} episodes done already (episodes={cfg.episodes})")
-        return RunSummary(run_dir=run_dir)
     logger = make_logger(cfg, run_dir)
     if logger is not None and not resume:
         logger.log_hparams(_without_hydra(cfg))
