@@ -1,0 +1,56 @@
+seed: 2
+episodes: 5
+device: cpu
+threads: 1
+run_dir: multirun/fig2a_mountaincar_curves/sac_seed2
+resume: auto
+checkpoint_every: 1
+progress: false
+stop_at_return: null
+env:
+  name: mountaincar
+  max_steps: 999
+algo:
+  name: sac
+  model: none
+  model_in_state: false
+  warmup_episodes: 1
+  imagined_batch: 0
+  imagined_steps: 0
+  imagined_steps_per_real_step: null
+  eval_every: 5
+  eval_episodes: 1
+  batch_size: 256
+  updates_per_real_step: 1
+  real_buffer_size: 1000000
+  imagined_buffer_size: 0
+  network:
+    actor:
+      _target_: torchrl_oscar.agents.make_actor
+      _partial_: true
+      num_cells:
+      - 256
+      - 256
+      layer_norm: false
+      log_std_bounds:
+      - -5.0
+      - 2.0
+    critic:
+      _target_: torchrl_oscar.agents.make_critic
+      _partial_: true
+      num_cells:
+      - 256
+      - 256
+      layer_norm: false
+  sac:
+    gamma: 0.99
+    tau: 0.005
+    actor_lr: 0.0003
+    critic_lr: 0.001
+    alpha_lr: 0.0003
+    alpha_init: 1.0
+    fixed_alpha: false
+    loss_function: l2
+logger:
+  _target_: torchrl.record.loggers.csv.CSVLogger
+  _partial_: true
