@@ -18,6 +18,16 @@ from torchrl_oscar.training.records import read_results
 __all__ = ["plot_learning_curves", "plot_run", "plot_runs"]
 
 
+def _save(fig: plt.Figure, out_png: Path) -> Path:
+    """Lay out, write (creating the folder) and close ``fig``."""
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png)
+    plt.close(fig)
+    return out_png
+
+
 def plot_run(results_csv: Path, out_png: Path) -> Path:
     """Return per real episode of one run (and the evaluation return when present)."""
     metadata, rows = read_results(results_csv)
@@ -36,11 +46,7 @@ def plot_run(results_csv: Path, out_png: Path) -> Path:
     ax.set(xlabel="real episode", ylabel="return", title=title)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    out_png = Path(out_png)
-    fig.savefig(out_png)
-    plt.close(fig)
-    return out_png
+    return _save(fig, out_png)
 
 
 def plot_runs(
@@ -65,12 +71,7 @@ def plot_runs(
     ax.set(xlabel="real episode", ylabel=what, title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png)
-    plt.close(fig)
-    return out_png
+    return _save(fig, out_png)
 
 
 def plot_learning_curves(
@@ -136,9 +137,4 @@ def plot_learning_curves(
     axes[0][0].set_ylabel("return (mean ± 1 std across seeds)")
     axes[0][0].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png)
-    plt.close(fig)
-    return out_png
+    return _save(fig, out_png)
