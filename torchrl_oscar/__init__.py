@@ -5,15 +5,37 @@ The public API::
     from torchrl_oscar import SINDyDynamics, ConfidenceBall, ModelSampler
     from torchrl_oscar import make_env, get_task, OscarModelEnv
     from torchrl_oscar.library import from_pysindy
+
+The names are imported lazily (PEP 562): ``import torchrl_oscar.theory`` or the ``oscar-plot``
+entry do not pay for (or need) torchrl, gymnasium and dm_control. The envs' names come from
+:mod:`torchrl_oscar.envs`, whose import registers the continuous Acrobot with gymnasium.
+
+Examples:
+    >>> import torchrl_oscar
+    >>> torchrl_oscar.get_task("mountaincar").name
+    'mountaincar'
+    >>> "make_env" in dir(torchrl_oscar)
+    True
 """
 
-from torchrl_oscar.modules import ConfidenceBall, ModelSampler, SINDyDynamics
-from torchrl_oscar.tasks import Task, get_task
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-# The envs import torchrl and gymnasium (and register the continuous Acrobot with gymnasium).
-from torchrl_oscar.envs import BallCenterTransform, OscarModelEnv, make_env
+# Public name -> the submodule that defines it (imported on first access).
+_LAZY: dict[str, str] = {
+    "BallCenterTransform": "torchrl_oscar.envs",
+    "ConfidenceBall": "torchrl_oscar.modules",
+    "ModelSampler": "torchrl_oscar.modules",
+    "OscarModelEnv": "torchrl_oscar.envs",
+    "SINDyDynamics": "torchrl_oscar.modules",
+    "Task": "torchrl_oscar.tasks",
+    "get_task": "torchrl_oscar.tasks",
+    "make_env": "torchrl_oscar.envs",
+}
 
 __all__ = [
     "BallCenterTransform",
@@ -26,3 +48,22 @@ __all__ = [
     "get_task",
     "make_env",
 ]
+
+if TYPE_CHECKING:  # static analysers and IDEs see the eager imports
+    from torchrl_oscar.envs import BallCenterTransform, OscarModelEnv, make_env
+    from torchrl_oscar.modules import ConfidenceBall, ModelSampler, SINDyDynamics
+    from torchrl_oscar.tasks import Task, get_task
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

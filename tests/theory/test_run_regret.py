@@ -117,7 +117,12 @@ def test_theory_imports_no_practical_stack() -> None:
             for name in names:
                 root = name.split(".")[0]
                 if root == "torchrl_oscar":
-                    assert name.startswith(("torchrl_oscar.theory", "torchrl_oscar.linalg")), (
+                    allowed = (
+                        "torchrl_oscar.theory",
+                        "torchrl_oscar.linalg",
+                        "torchrl_oscar.config_",
+                    )
+                    assert name.startswith(allowed), (
                         path.name,
                         name,
                     )

@@ -18,12 +18,13 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.theory.dpcbe import DPCBEAgent, OptimisticAgent, RidgeUCBAgent
 from torchrl_oscar.theory.noise import make_noise
 from torchrl_oscar.theory.regret import loglog_slope, run_regret
 from torchrl_oscar.theory.systems import SparseSystem, make_sparse_system
 
-__all__ = ["build_agent", "main", "run_experiment"]
+__all__ = ["CONF_DIR", "build_agent", "main", "run_experiment"]
 
 
 def build_agent(
@@ -122,7 +123,7 @@ def run_experiment(cfg: DictConfig) -> dict[str, Any]:
     return dict(experiment=exp, system=base_system, noise=base_noise, agents=agents_cfg, runs=runs)
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="dpcbe")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="dpcbe")
 def main(cfg: DictConfig) -> None:
     """Run the configured experiment and write ``{out_dir}/{experiment.name}.json``."""
     results = run_experiment(cfg)
