@@ -23,9 +23,9 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
 from torchrl_oscar import get_task  # noqa: E402
+from torchrl_oscar.results import read_run  # noqa: E402
 from torchrl_oscar.training import compose, run  # noqa: E402
 from torchrl_oscar.training.factories import REAL_KEYS, make_components  # noqa: E402
-from torchrl_oscar.training.records import read_results  # noqa: E402
 
 STEPS = 60
 
@@ -81,7 +81,7 @@ def bench_episode(threads: int) -> list[dict]:
         overrides = ["env=mountaincar", "algo=oscar", "episodes=2", "progress=false"]
         cfg = compose([*overrides, f"run_dir={tmp}", f"threads={threads}", "logger=none"])
         run(cfg)
-        _, rows = read_results(Path(tmp) / "results.csv")
+        _, rows = read_run(tmp)
     second = rows[1]["wall_s"] - rows[0]["wall_s"]
     print_table(
         f"One real MountainCar episode, paper config (λ 0.1, b 512, N_m 5000), {threads} thread",

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from torchrl_oscar.results import read_run
 from torchrl_oscar.training import compose, run
-from torchrl_oscar.training.records import read_results
 
 
 @pytest.mark.slow
@@ -24,7 +24,7 @@ def test_oscar_reaches_return_90_on_mountaincar(tmp_path, record_property) -> No
         ]
     )
     summary = run(cfg)
-    _, rows = read_results(tmp_path / "results.csv")
+    _, rows = read_run(tmp_path)
     solved = [int(r["episode"]) for r in rows if max(r["return"], r["eval_return"]) >= 90]
     record_property("episodes_to_return_90", solved[0] if solved else None)
     print(f"OSCAR MountainCar seed 0: returns {summary.returns}")

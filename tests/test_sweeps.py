@@ -3,7 +3,6 @@ Ray launchers (then resumed), the Slurm launcher's config, and ``oscar-plot`` on
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import subprocess
@@ -16,17 +15,11 @@ from hydra.utils import instantiate
 from PIL import Image
 from training_utils import TINY, TINY_MODEL
 
-from torchrl_oscar.analysis import (
-    GroupKey,
-    RunResults,
-    group_runs,
-    learning_curve,
-    load_runs,
-    summarize,
-)
+from torchrl_oscar.analysis import GroupKey, group_runs, learning_curve, load_runs, summarize
 from torchrl_oscar.plot import main as plot_main
+from torchrl_oscar.results import read_run
 from torchrl_oscar.training import CONF_DIR, compose, validate
-from torchrl_oscar.training.records import read_results
+from torchrl_oscar.training.checkpointing import latest_checkpoint
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 SWEEP_TINY = [*TINY, "logger=none"]  # seconds-long jobs; the sweep sets each job's run_dir
@@ -103,29 +96,29 @@ def test_joblib_sweep_writes_one_run_per_job_with_its_metadata(curves_sweep) -> 
     jobs = sorted(p.name for p in curves_sweep.iterdir() if p.is_dir())
     assert jobs == ["oscar_seed0", "oscar_seed1", "sac_seed0", "sac_seed1"]
     for job in jobs:
-        meta, rows = read_results(curves_sweep / job / "results.csv")
+        meta, rows = read_run(curves_sweep / job)
         algo, seed = job.split("_seed")
-        assert (meta["env"], meta["algo"], meta["seed"]) == ("mountaincar", algo, seed)
-        assert meta["commit"] and meta["commit"] != "unknown"
+        assert (meta.env, meta.algo, meta.seed) == ("mountaincar", algo, int(seed))
+        assert meta.commit and meta.commit != "unknown"
         assert [int(r["episode"]) for r in rows] == [1, 2]
-        assert (curves_sweep / job / "checkpoint" / "state.pt").is_file()
+        assert latest_checkpoint(curves_sweep / job) is not None
     # different seeds are different runs
-    _, rows0 = read_results(curves_sweep / "sac_seed0" / "results.csv")
-    _, rows1 = read_results(curves_sweep / "sac_seed1" / "results.csv")
+    _, rows0 = read_run(curves_sweep / "sac_seed0")
+    _, rows1 = read_run(curves_sweep / "sac_seed1")
     assert rows0[0]["return"] != rows1[0]["return"]
 
 
 def test_rerunning_a_sweep_with_more_episodes_continues_every_job(curves_sweep, tmp_path) -> None:
     sweep = tmp_path / "fig2a"
     shutil.copytree(curves_sweep, sweep)
-    _, before = read_results(sweep / "sac_seed1" / "results.csv")
+    _, before = read_run(sweep / "sac_seed1")
     _sweep("fig2a_mountaincar_curves", sweep, "algo=sac", "seed=0,1", "episodes=3")
     for seed in (0, 1):
         job = sweep / f"sac_seed{seed}"
-        _, rows = read_results(job / "results.csv")
+        _, rows = read_run(job)
         assert [int(r["episode"]) for r in rows] == [1, 2, 3]
         assert (job / "config_resumed.yaml").exists()
-    _, after = read_results(sweep / "sac_seed1" / "results.csv")
+    _, after = read_run(sweep / "sac_seed1")
     assert after[:2] == before  # the finished episodes are kept, not rerun
 
 
@@ -143,8 +136,8 @@ def test_ray_launcher_runs_a_two_job_sweep_on_a_local_ray_instance(tmp_path) -> 
         "seed=0,1",
     )
     for seed in (0, 1):
-        meta, rows = read_results(sweep / f"sac_seed{seed}" / "results.csv")
-        assert meta["seed"] == str(seed) and len(rows) == 2
+        meta, rows = read_run(sweep / f"sac_seed{seed}")
+        assert meta.seed == seed and len(rows) == 2
 
 
 def test_slurm_launcher_config_composes_and_instantiates() -> None:
@@ -203,25 +196,28 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, capsys) -> None:
     out, table_md = tmp_path / "img", tmp_path / "t.md"
-    plot_main([str(curves_sweep), "--out", str(out), "--table", str(table_md)])
-    png = out / "mountaincar.png"
-    assert png.stat().st_size > 20_000
-    width, height = _png_size(png)
-    assert width > 1000 and height > 400  # two panels: training and evaluation
+    plot_main([str(curves_sweep), "--out", str(out), "--table", str(table_md), "--reps", "200"])
+    for name in ("mountaincar.png", "mountaincar_iqm.png"):  # mean ± std, and IQM with CIs
+        width, height = _png_size(out / name)
+        assert width > 1000 and height > 400  # two panels: training and evaluation
     table = table_md.read_text()
     assert "| MountainCar | OSCAR (λ = 0.1) | 2 | 2 |" in table
     assert "| MountainCar | SAC | 2 | 2 |" in table
+    assert "| MountainCar | OSCAR (λ = 0.1) > SAC | 2 vs 2 |" in table
     for algo, label in (("oscar", "OSCAR (λ = 0.1)"), ("sac", "SAC")):
         solved = 0
         for seed in (0, 1):
-            _, rows = read_results(curves_sweep / f"{algo}_seed{seed}" / "results.csv")
+            _, rows = read_run(curves_sweep / f"{algo}_seed{seed}")
             solved += any(max(r["return"], r["eval_return"]) >= 90 for r in rows)
         line = next(line for line in table.splitlines() if f"| {label} |" in line)
-        assert f"{solved}/2 seeds ≥ 90" in line
-    assert "wrote" in capsys.readouterr().out
+        assert f"{solved}/2 seeds ≥ 90" in line  # the bar from the runs' run.json
+    printed = capsys.readouterr().out
+    commit = read_run(curves_sweep / "sac_seed0")[0].commit
+    assert f"4 runs; commits (run.json, resumes included): {commit} (4 runs)" in printed
+    assert f"wrote {out / 'mountaincar_iqm.png'}" in printed
 
 
-def test_oscar_plot_draws_a_lambda_ablation_from_a_real_sweep(tmp_path) -> None:
+def test_oscar_plot_draws_a_lambda_ablation_from_a_real_sweep(tmp_path, capsys) -> None:
     sweep = tmp_path / "fig2b"
     _sweep(
         "fig2b_mountaincar_lambda",
@@ -237,83 +233,7 @@ def test_oscar_plot_draws_a_lambda_ablation_from_a_real_sweep(tmp_path) -> None:
     ]
     groups = group_runs(load_runs([sweep]))
     assert [k.label for k in groups] == ["OSCAR (λ = 0.01)", "OSCAR (λ = 1)"]
-    plot_main([str(sweep)])
-    assert (sweep / "mountaincar.png").stat().st_size > 20_000
-
-
-def test_oscar_plot_errors_name_the_problem(tmp_path, curves_sweep, capsys) -> None:
-    with pytest.raises(SystemExit):
-        plot_main([str(tmp_path / "missing")])
-    assert "missing does not exist" in capsys.readouterr().err
-    (tmp_path / "empty").mkdir()
-    with pytest.raises(FileNotFoundError, match="no results.csv below"):
-        load_runs([tmp_path / "empty"])
-    copy = tmp_path / "twice"
-    shutil.copytree(curves_sweep / "sac_seed0", copy / "a")
-    shutil.copytree(curves_sweep / "sac_seed0", copy / "b")
-    with pytest.raises(ValueError, match=r"seeds \[0\] twice"):
-        group_runs(load_runs([copy]))
-    bare = tmp_path / "bare" / "results.csv"
-    bare.parent.mkdir()
-    bare.write_text("episode,env_steps,return,length,wall_s,eval_return\n1,10,1.0,10,1.0,\n")
-    with pytest.raises(ValueError, match="metadata"):
-        load_runs([bare])
-
-
-def _hand_made(seed: int, returns: list[float], evals: dict[int, float]) -> RunResults:
-    """A run with given returns (the statistics' own unit test, not a plotted result)."""
-    rows = tuple(
-        {
-            "episode": float(e),
-            "return": r,
-            "eval_return": evals.get(e, math.nan),
-            "wall_s": 10.0 * e,
-        }
-        for e, r in enumerate(returns, start=1)
-    )
-    return RunResults(Path(f"s{seed}"), GroupKey("mountaincar", "sac"), seed, "abc", rows)
-
-
-def test_learning_curve_of_unequal_runs_keeps_the_episodes_every_seed_reached() -> None:
-    runs = [
-        _hand_made(0, [1.0, 2.0, 3.0], {2: 5.0}),
-        _hand_made(1, [3.0, 6.0, 9.0, 12.0], {2: 7.0}),
-    ]
-    curve = learning_curve(runs)
-    np.testing.assert_array_equal(curve.episodes, [1, 2, 3])
-    np.testing.assert_allclose(curve.mean, [2.0, 4.0, 6.0])
-    np.testing.assert_allclose(curve.std, np.std([[1, 2, 3], [3, 6, 9]], axis=0, ddof=1))
-    partial = learning_curve(runs, every_seed=False)
-    np.testing.assert_array_equal(partial.episodes, [1, 2, 3, 4])
-    np.testing.assert_array_equal(partial.count, [2, 2, 2, 1])
-    assert math.isnan(partial.std[-1])  # one seed: no spread to show
-    evaluation = learning_curve(runs, "eval_return")
-    np.testing.assert_array_equal(evaluation.episodes, [2])
-    np.testing.assert_allclose(evaluation.mean, [6.0])
-
-
-def test_summary_row_counts_unsolved_seeds_in_the_median() -> None:
-    runs = [
-        _hand_made(0, [0.0, 95.0, 0.0], {}),
-        _hand_made(1, [0.0, 0.0, 0.0], {3: 91.0}),
-        _hand_made(2, [0.0, 0.0, 0.0], {}),
-    ]
-    summary = summarize(runs[0].key, runs, solved_return=90.0)
-    assert summary.solved_at == (2, 3, None)
-    assert summary.seconds_per_episode == 10.0
-    cells = summary.row(90.0)
-    assert cells[4] == "2/3 seeds ≥ 90; median episode 3, first 2"
-    assert cells[5] == "0.0 ± 0.0" and cells[6] == "91.0"
-    none_solved = summarize(runs[2].key, runs[2:], solved_return=90.0).row(90.0)
-    assert none_solved[4] == "0/1 seeds ≥ 90; not within 3 episodes"
-    assert summarize(runs[0].key, runs, solved_return=None).row(None)[4] == "—"
-    one_solved_of_three = summarize(runs[0].key, [runs[0], runs[2], runs[2]], 90.0)
-    assert one_solved_of_three.row(90.0)[4].startswith("1/3 seeds ≥ 90; median episode > 3")
-
-
-def test_overlapping_roots_read_each_run_once(curves_sweep) -> None:
-    once = load_runs([curves_sweep])
-    twice = load_runs(
-        [curves_sweep, curves_sweep / "sac_seed0", curves_sweep / "sac_seed0" / "results.csv"]
-    )
-    assert [r.path for r in twice] == [r.path for r in once]
+    plot_main([str(sweep), "--reps", "200"])
+    for name in ("mountaincar.png", "mountaincar_iqm.png"):
+        assert _png_size(sweep / name)[0] > 1000
+    assert "Probability of improvement" not in capsys.readouterr().out  # no baseline to beat

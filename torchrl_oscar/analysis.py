@@ -1,42 +1,109 @@
 """Results of many runs: find them, group them by their metadata, and summarise each group.
 
-Every run writes ``results.csv`` with ``# env / algo / ball_scale / seed / commit`` metadata
-lines (:class:`torchrl_oscar.training.records.ResultsWriter`); this module reads only those
-files, so a sweep's runs are grouped without parsing directory names, wherever they were made
-(joblib, Slurm or Ray jobs, or single ``oscar-train`` runs copied together).
+Every run writes ``results.csv`` (one row per real episode) and ``run.json`` (env, algorithm,
+λ, seed, the commits that wrote it, the task's solving bar); this module reads them through
+:mod:`torchrl_oscar.results` only, so a sweep's runs are grouped without parsing directory
+names, wherever they were made (joblib, Slurm or Ray jobs, or single ``oscar-train`` runs copied
+together). It imports neither torch, TorchRL, Hydra nor gymnasium.
+
+**Scores.** Each seed of a group contributes one score per quantity:
+
+* *final training return*: the return of the run's last real episode (the exploring policy;
+  OSCAR's acts on a model drawn from the ball, so this is noisy);
+* *last evaluation return*: the deterministic policy's return at the run's last evaluation
+  (``eval_return``, the mean over ``algo.eval_episodes`` episodes; a seed never evaluated has
+  no score and is left out).
+
+Scores are raw returns (each comparison is within one env, so nothing is normalised), and each
+run is scored at the end of its own budget: groups with different numbers of episodes (the
+table's ``episodes`` column) are compared as they are.
+
+**Aggregates for few seeds** (Agarwal et al., "Deep Reinforcement Learning at the Edge of the
+Statistical Precipice", NeurIPS 2021, with their library ``rliable``):
+
+* the interquartile mean (IQM) across seeds, ``rliable.metrics.aggregate_iqm``, i.e.
+  ``scipy.stats.trim_mean(scores, 0.25)``: it drops ``floor(n / 4)`` seeds from each end and
+  averages the rest, so with 3 seeds it *is* the mean, with 5 the mean of the middle 3, with 10
+  the mean of the middle 6;
+* 95 % percentile confidence intervals by the stratified bootstrap over seeds
+  (``rliable.library.get_interval_estimates``; :data:`BOOTSTRAP_REPS` resamples, or
+  :data:`CURVE_REPS` per episode of a curve);
+* the probability of improvement ``P(X > Y)`` (``rliable.metrics.probability_of_improvement``:
+  the Mann-Whitney U over ``n_x · n_y``, the chance that a random seed of ``X`` scores higher
+  than a random seed of ``Y``, ties counting one half), with a bootstrap CI that resamples the
+  seeds of each group independently.
+
+With 3 to 5 seeds a bootstrap resample has only a handful of distinct values, so the CIs are
+roughly the range of the seeds' scores and, if anything, too narrow; they say how little the
+seeds pin down, not more.
+
+**Reproducibility.** Every estimate reseeds the bootstrap with ``seed`` (:data:`BOOTSTRAP_SEED`
+by default), so each table cell is the same whatever else is in the table. rliable 1.2 draws its
+resampling indices from NumPy's global RNG (``np.random.choice``), not from its
+``random_state`` argument (which arch deprecates), so the global RNG is seeded for the duration
+of each estimate and restored afterwards. rliable (and arch, pandas) are imported only by the
+functions that bootstrap, so reading runs and the mean ± std curves do not need them.
 """
 
 from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from torchrl_oscar.training.records import read_results
+from torchrl_oscar.results import METADATA_FILE, RESULTS_FILE, RunMetadata, read_run
 
 __all__ = [
     "ALGO_LABELS",
+    "BOOTSTRAP_REPS",
+    "BOOTSTRAP_SEED",
+    "CURVE_REPS",
     "ENV_LABELS",
+    "SCORES",
     "Curve",
     "GroupKey",
     "GroupSummary",
+    "IQMCurve",
+    "Improvement",
+    "Interval",
     "RunResults",
+    "commit_counts",
+    "final_scores",
     "group_runs",
+    "improvement_table",
+    "improvements",
+    "iqm",
+    "iqm_curve",
+    "iqm_interval",
     "learning_curve",
     "load_runs",
+    "probability_of_improvement",
+    "solved_returns",
     "summarize",
     "summary_table",
 ]
 
 ALGO_LABELS = {"oscar": "OSCAR", "sindy_sac": "SINDy-SAC", "sac": "SAC"}
 ENV_LABELS = {"mountaincar": "MountainCar", "acrobot": "Acrobot", "swingup": "Swing-up"}
-# Only OSCAR samples models from the ball, so only its runs differ by the ball scale λ.
-_BALL_SAMPLING_ALGOS = ("oscar",)
-_REQUIRED_METADATA = ("env", "algo", "seed")
+#: the algorithm whose groups are compared with every other group of their env
+OSCAR = "oscar"
+#: per-seed scores: name -> (results column, what the tables call it)
+SCORES = {
+    "final_return": ("return", "final training return"),
+    "final_eval_return": ("eval_return", "last evaluation return"),
+}
+#: bootstrap resamples for a table's intervals (IQM, probability of improvement)
+BOOTSTRAP_REPS = 10_000
+#: bootstrap resamples for the per-episode intervals of an IQM curve
+CURVE_REPS = 2_000
+#: the bootstrap's seed: the same runs always give the same table
+BOOTSTRAP_SEED = 0
+CONFIDENCE = 0.95
 
 
 @dataclass(frozen=True)
@@ -56,13 +123,41 @@ class GroupKey:
 
 @dataclass(frozen=True)
 class RunResults:
-    """One run's metadata and its per-episode rows (``episode``, ``return``, ...)."""
+    """One run: its folder, its ``run.json`` metadata and its per-episode rows.
+
+    Attributes:
+        path: the run's folder (holding ``results.csv`` and ``run.json``).
+        metadata: the run's :class:`~torchrl_oscar.results.RunMetadata`.
+        rows: one dict per real episode (``episode``, ``return``, ``eval_return``, ...; floats,
+            NaN for an empty cell).
+    """
 
     path: Path
-    key: GroupKey
-    seed: int
-    commit: str
+    metadata: RunMetadata
     rows: tuple[dict[str, float], ...]
+
+    @property
+    def key(self) -> GroupKey:
+        m = self.metadata
+        return GroupKey(m.env, m.algo, None if m.ball_scale is None else float(m.ball_scale))
+
+    @property
+    def seed(self) -> int:
+        return int(self.metadata.seed)
+
+    @property
+    def commit(self) -> str:
+        """The commit that started the run."""
+        return self.metadata.commit
+
+    @property
+    def commits(self) -> list[str]:
+        """Every commit that wrote part of the run (the first, then each resume's)."""
+        return self.metadata.commits
+
+    @property
+    def solved_return(self) -> float | None:
+        return self.metadata.solved_return
 
     @property
     def episodes(self) -> int:
@@ -72,36 +167,40 @@ class RunResults:
         return np.array([row[name] for row in self.rows], dtype=float)
 
 
+def _run_dir(path: Path) -> Path:
+    """The run folder a root file names (its ``results.csv`` or ``run.json``)."""
+    if path.name in (RESULTS_FILE, METADATA_FILE):
+        return path.parent
+    raise ValueError(
+        f"{path}: not a {RESULTS_FILE} or {METADATA_FILE} (a run is a folder holding both)"
+    )
+
+
 def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
-    """Every ``results.csv`` below ``roots`` (files or folders), in a stable order.
+    """Every run below ``roots`` (run or sweep folders, ``results.csv`` or ``run.json``
+    files), each read once even where roots overlap, in a stable order.
 
     Raises:
-        FileNotFoundError: a root does not exist, or no results file lies below the roots.
-        ValueError: a results file lacks the metadata that groups it.
+        FileNotFoundError: a root does not exist, no ``results.csv`` lies below the roots, or
+            a run has no ``run.json`` (the message says how to convert an older results file).
+        ValueError: a root file is neither file of a run, or a ``run.json`` is malformed.
     """
     roots = [Path(r) for r in roots]
-    files: list[Path] = []
+    run_dirs: list[Path] = []
     for root in roots:
         if not root.exists():
-            raise FileNotFoundError(f"{root} does not exist (a results.csv or a sweep folder)")
-        files += [root] if root.is_file() else sorted(root.rglob("results.csv"))
-    files = list(dict.fromkeys(f.resolve() for f in files))  # overlapping roots: read once
-    if not files:
-        raise FileNotFoundError(f"no results.csv below {', '.join(map(str, roots))}")
+            raise FileNotFoundError(f"{root} does not exist (a run folder or a sweep folder)")
+        if root.is_file():
+            run_dirs.append(_run_dir(root))
+        else:
+            run_dirs += [p.parent for p in sorted(root.rglob(RESULTS_FILE))]
+    run_dirs = list(dict.fromkeys(d.resolve() for d in run_dirs))  # overlapping roots: once
+    if not run_dirs:
+        raise FileNotFoundError(f"no {RESULTS_FILE} below {', '.join(map(str, roots))}")
     runs = []
-    for path in files:
-        metadata, rows = read_results(path)
-        missing = [k for k in _REQUIRED_METADATA if not metadata.get(k)]
-        if missing:
-            raise ValueError(
-                f"{path}: metadata {missing} missing (written by oscar-train as '# key: value')"
-            )
-        scale = metadata.get("ball_scale", "")
-        uses_ball = metadata["algo"] in _BALL_SAMPLING_ALGOS and scale != ""
-        key = GroupKey(metadata["env"], metadata["algo"], float(scale) if uses_ball else None)
-        runs.append(
-            RunResults(path, key, int(metadata["seed"]), metadata.get("commit", ""), tuple(rows))
-        )
+    for run_dir in run_dirs:
+        metadata, rows = read_run(run_dir)
+        runs.append(RunResults(run_dir, metadata, tuple(rows)))
     return runs
 
 
@@ -131,6 +230,43 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
     return result
 
 
+def solved_returns(runs: Iterable[RunResults]) -> dict[str, float | None]:
+    """Each env's solving bar, from its runs' ``run.json`` (``solved_return``; ``None`` where
+    the runs record none).
+
+    Raises:
+        ValueError: runs of one env record different bars (runs of different task versions,
+            or an older run converted without its bar).
+    """
+    bars: dict[str, dict[float | None, list[Path]]] = defaultdict(lambda: defaultdict(list))
+    for run in runs:
+        bar = run.solved_return
+        bars[run.key.env][None if bar is None else float(bar)].append(run.path)
+    result = {}
+    for env, by_bar in bars.items():
+        if len(by_bar) > 1:
+            found = "; ".join(
+                f"{bar} in {len(paths)} run{'s' if len(paths) > 1 else ''} (e.g. {paths[0]})"
+                for bar, paths in by_bar.items()
+            )
+            raise ValueError(f"the {env} runs disagree on run.json's solved_return: {found}")
+        result[env] = next(iter(by_bar))
+    return result
+
+
+def commit_counts(runs: Iterable[RunResults]) -> dict[str, int]:
+    """How many runs each commit wrote part of (the first commit or a resume's), in order of
+    first appearance."""
+    counts: dict[str, int] = {}
+    for run in runs:
+        for commit in run.commits:
+            counts[commit] = counts.get(commit, 0) + 1
+    return counts
+
+
+# --------------------------------------------------------------------------- mean ± std
+
+
 @dataclass(frozen=True)
 class Curve:
     """Mean and standard deviation across seeds at each real episode (``count`` seeds each)."""
@@ -139,6 +275,15 @@ class Curve:
     mean: np.ndarray
     std: np.ndarray
     count: np.ndarray
+
+
+def _values_per_episode(runs: Sequence[RunResults], column: str) -> dict[int, list[float]]:
+    values: dict[int, list[float]] = defaultdict(list)
+    for run in runs:
+        for row in run.rows:
+            if not math.isnan(row[column]):
+                values[int(row["episode"])].append(row[column])
+    return values
 
 
 def learning_curve(
@@ -152,11 +297,7 @@ def learning_curve(
     or runs that stopped at ``stop_at_return``, end the curve); otherwise each episode uses
     the seeds that have it, counted in ``count``.
     """
-    values: dict[int, list[float]] = defaultdict(list)
-    for run in runs:
-        for row in run.rows:
-            if not math.isnan(row[column]):
-                values[int(row["episode"])].append(row[column])
+    values = _values_per_episode(runs, column)
     episodes = [e for e in sorted(values) if not every_seed or len(values[e]) == len(runs)]
     stacked = [np.array(values[e]) for e in episodes]
     return Curve(
@@ -167,9 +308,173 @@ def learning_curve(
     )
 
 
+# --------------------------------------------------------------------------- rliable
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A point estimate and its confidence interval (all NaN where there was nothing to
+    estimate from)."""
+
+    point: float
+    low: float
+    high: float
+
+    def __str__(self) -> str:
+        return self.format()
+
+    def format(self, digits: int = 1) -> str:
+        """``"point [low, high]"``, or ``"—"`` for an empty estimate."""
+        if math.isnan(self.point):
+            return "—"
+        return f"{self.point:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
+
+
+_EMPTY = Interval(math.nan, math.nan, math.nan)
+
+
+@contextmanager
+def _seeded(seed: int) -> Iterator[None]:
+    """NumPy's global RNG seeded with ``seed`` (rliable's bootstrap draws from it), and put
+    back as it was afterwards."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def _bootstrap(
+    scores: np.ndarray | list[np.ndarray], func: Callable, reps: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``rliable.library.get_interval_estimates`` of ``func`` on one entry: (point, [low, high])."""
+    from rliable import library
+
+    with _seeded(seed):
+        points, intervals = library.get_interval_estimates(
+            {"x": scores},
+            func,
+            method="percentile",
+            reps=reps,
+            confidence_interval_size=CONFIDENCE,
+        )
+    return np.asarray(points["x"], dtype=float), np.asarray(intervals["x"], dtype=float)
+
+
+def _finite(scores: Iterable[float]) -> np.ndarray:
+    scores = np.asarray(list(scores), dtype=float)
+    return scores[np.isfinite(scores)]
+
+
+def final_scores(runs: Sequence[RunResults], column: str = "return") -> np.ndarray:
+    """One score per run, in order: the last non-empty value of ``column`` (``"return"``: the
+    final training return; ``"eval_return"``: the last evaluation return), NaN if none."""
+    return np.array([_last_value(run, column) for run in runs], dtype=float)
+
+
+def iqm(scores: Iterable[float]) -> float:
+    """The interquartile mean of the finite ``scores`` (``rliable.metrics.aggregate_iqm``);
+    NaN if there are none."""
+    from rliable import metrics
+
+    finite = _finite(scores)
+    return float(metrics.aggregate_iqm(finite[:, None])) if finite.size else math.nan
+
+
+def iqm_interval(
+    scores: Iterable[float], *, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
+) -> Interval:
+    """The IQM of the finite ``scores`` (one per seed) with its 95 % stratified-bootstrap CI."""
+    from rliable import metrics
+
+    finite = _finite(scores)
+    if finite.size == 0:
+        return _EMPTY
+    point, (low, high) = _bootstrap(
+        finite[:, None], lambda s: np.array([metrics.aggregate_iqm(s)]), reps, seed
+    )
+    return Interval(float(point[0]), float(low[0]), float(high[0]))
+
+
+def probability_of_improvement(
+    scores_x: Iterable[float],
+    scores_y: Iterable[float],
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> Interval:
+    """``P(X > Y)`` between two groups' finite scores (one per seed; the groups' sizes may
+    differ), with its 95 % CI from resampling each group's seeds independently; empty if a
+    group has no score."""
+    from rliable import metrics
+
+    x, y = _finite(scores_x), _finite(scores_y)
+    if x.size == 0 or y.size == 0:
+        return _EMPTY
+    point, interval = _bootstrap(
+        [x[:, None], y[:, None]], metrics.probability_of_improvement, reps, seed
+    )
+    low, high = interval.ravel()
+    return Interval(float(point), float(low), float(high))
+
+
+@dataclass(frozen=True)
+class IQMCurve:
+    """IQM across seeds at each real episode and its pointwise 95 % CI (``count`` seeds)."""
+
+    episodes: np.ndarray
+    iqm: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    count: np.ndarray
+
+
+def iqm_curve(
+    runs: Sequence[RunResults],
+    column: str = "return",
+    *,
+    reps: int = CURVE_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> IQMCurve:
+    """IQM across seeds of ``column`` per real episode with pointwise 95 % stratified-bootstrap
+    CIs, over the episodes every run has a value at (as :func:`learning_curve`).
+
+    The scores are rliable's ``(runs, tasks, episodes)`` array with one task; each episode's
+    IQM is ``rliable.metrics.aggregate_iqm`` of that episode's scores (computed for all
+    episodes at once by ``scipy.stats.trim_mean(·, 0.25, axis=0)``, the same function).
+    """
+    import scipy.stats
+
+    values = _values_per_episode(runs, column)
+    episodes = [e for e in sorted(values) if len(values[e]) == len(runs)]
+    if not episodes:
+        empty = np.array([], dtype=float)
+        return IQMCurve(np.array([], dtype=int), empty, empty, empty, np.array([], dtype=int))
+    # (runs, 1 task, episodes); a run's values in episode order
+    by_run = [
+        {int(r["episode"]): r[column] for r in run.rows if not math.isnan(r[column])}
+        for run in runs
+    ]
+    scores = np.array([[run[e] for e in episodes] for run in by_run], dtype=float)[:, None, :]
+    point, (low, high) = _bootstrap(
+        scores, lambda s: scipy.stats.trim_mean(s[:, 0, :], 0.25, axis=0), reps, seed
+    )
+    return IQMCurve(
+        episodes=np.array(episodes, dtype=int),
+        iqm=point,
+        low=low,
+        high=high,
+        count=np.full(len(episodes), len(runs), dtype=int),
+    )
+
+
+# --------------------------------------------------------------------------- tables
+
+
 @dataclass(frozen=True)
 class GroupSummary:
-    """What the results table reports for one ``(env, algo, λ)`` group."""
+    """What the results table reports for one ``(env, algo, λ)`` group; per seed, in order."""
 
     key: GroupKey
     seeds: tuple[int, ...]
@@ -188,7 +493,21 @@ class GroupSummary:
             return f"{values[0]:.1f}"
         return f"{np.mean(values):.1f} ± {np.std(values, ddof=1):.1f}"
 
-    def row(self, solved_return: float | None) -> list[str]:
+    def iqm(
+        self, score: str = "final_return", *, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
+    ) -> Interval:
+        """IQM [95 % CI] across seeds of ``score`` (a :data:`SCORES` name)."""
+        if score not in SCORES:
+            raise KeyError(f"{score!r} is not a score: {list(SCORES)}")
+        return iqm_interval(getattr(self, score), reps=reps, seed=seed)
+
+    def row(
+        self,
+        solved_return: float | None,
+        *,
+        reps: int = BOOTSTRAP_REPS,
+        seed: int = BOOTSTRAP_SEED,
+    ) -> list[str]:
         """Markdown table cells (see :func:`summary_table` for the columns)."""
         span = sorted(set(self.episodes))
         episodes = str(span[0]) if len(span) == 1 else f"{span[0]}–{span[-1]}"
@@ -206,14 +525,19 @@ class GroupSummary:
                 median_text = f"{median:g}" if math.isfinite(median) else f"> {min(span)}"
                 solved += f"; median episode {median_text}, first {min(hits)}"
         seconds = self.seconds_per_episode
+        scores = []
+        for score in SCORES:
+            scores += [
+                self._mean_std(getattr(self, score)),
+                str(self.iqm(score, reps=reps, seed=seed)),
+            ]
         return [
             ENV_LABELS.get(self.key.env, self.key.env),
             self.key.label,
             str(len(self.seeds)),
             episodes,
             solved,
-            self._mean_std(self.final_return),
-            self._mean_std(self.final_eval_return),
+            *scores,
             f"{seconds:.0f}" if math.isfinite(seconds) else "—",
         ]
 
@@ -236,9 +560,10 @@ def _last_value(run: RunResults, column: str) -> float:
 def summarize(
     key: GroupKey, runs: Sequence[RunResults], solved_return: float | None
 ) -> GroupSummary:
-    """Per seed: the first solving episode, the last training and evaluation returns; and the
-    mean wall time per episode after the first (episode 1 is a random warm-up that trains
-    nothing in the paper's settings), evaluations and checkpoints included."""
+    """Per seed: the first solving episode, the scores (the final training return, the last
+    evaluation return); and the mean wall time per episode after the first (episode 1 is a
+    random warm-up that trains nothing in the paper's settings), evaluations and checkpoints
+    included. The IQMs are bootstrapped when asked for (:meth:`GroupSummary.iqm`)."""
     per_episode = [
         (run.column("wall_s")[-1] - run.column("wall_s")[0]) / (run.episodes - 1)
         for run in runs
@@ -249,28 +574,101 @@ def summarize(
         seeds=tuple(r.seed for r in runs),
         episodes=tuple(r.episodes for r in runs),
         solved_at=tuple(_solved_at(r, solved_return) for r in runs),
-        final_return=tuple(_last_value(r, "return") for r in runs),
-        final_eval_return=tuple(_last_value(r, "eval_return") for r in runs),
+        final_return=tuple(final_scores(runs, SCORES["final_return"][0])),
+        final_eval_return=tuple(final_scores(runs, SCORES["final_eval_return"][0])),
         seconds_per_episode=float(np.mean(per_episode)) if per_episode else float("nan"),
     )
 
 
+def _markdown(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def summary_table(
-    groups: dict[GroupKey, list[RunResults]], solved_returns: dict[str, float | None]
+    groups: dict[GroupKey, list[RunResults]],
+    solved_returns: dict[str, float | None],
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
 ) -> str:
-    """A Markdown table, one line per group (``solved_returns``: env name -> bar or None)."""
+    """A Markdown table, one line per group (``solved_returns``: env name -> bar or None):
+    seeds, episodes, the solving episodes, then per score (:data:`SCORES`) the mean ± sample
+    std and the IQM [95 % CI] across seeds, and the wall time per episode."""
     header = [
         "env",
         "algorithm",
         "seeds",
         "episodes",
         "solved: seeds whose training or evaluation return reached the bar once",
-        "final training return",
-        "last evaluation return",
-        "s / episode",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for _, name in SCORES.values():
+        header += [f"{name}, mean ± std", f"{name}, IQM [95% CI]"]
+    header.append("s / episode")
+    rows = (
+        summarize(key, runs, solved_returns.get(key.env)).row(
+            solved_returns.get(key.env), reps=reps, seed=seed
+        )
+        for key, runs in groups.items()
+    )
+    return _markdown(header, rows)
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """``P(OSCAR > baseline)`` on one env, per score (:data:`SCORES`), with the seeds behind
+    each."""
+
+    oscar: GroupKey
+    baseline: GroupKey
+    seeds: tuple[int, int]
+    final_return: Interval
+    final_eval_return: Interval
+
+
+def improvements(
+    groups: dict[GroupKey, list[RunResults]],
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> list[Improvement]:
+    """The probability of improvement of every OSCAR group (each λ) over every other group of
+    the same env, for each score; none between two OSCAR groups (a λ ablation)."""
+    result = []
     for key, runs in groups.items():
-        bar = solved_returns.get(key.env)
-        lines.append("| " + " | ".join(summarize(key, runs, bar).row(bar)) + " |")
-    return "\n".join(lines)
+        if key.algo != OSCAR:
+            continue
+        for other, other_runs in groups.items():
+            if other.env != key.env or other.algo == OSCAR:
+                continue
+            per_score = {
+                score: probability_of_improvement(
+                    final_scores(runs, column),
+                    final_scores(other_runs, column),
+                    reps=reps,
+                    seed=seed,
+                )
+                for score, (column, _) in SCORES.items()
+            }
+            result.append(Improvement(key, other, (len(runs), len(other_runs)), **per_score))
+    return result
+
+
+def improvement_table(comparisons: Sequence[Improvement]) -> str:
+    """A Markdown table, one line per comparison: ``P(OSCAR > baseline)`` [95 % CI] for each
+    score (:data:`SCORES`); empty text if there is nothing to compare."""
+    if not comparisons:
+        return ""
+    header = ["env", "comparison", "seeds"]
+    header += [f"P(OSCAR > baseline), {name} [95% CI]" for _, name in SCORES.values()]
+    rows = [
+        [
+            ENV_LABELS.get(c.oscar.env, c.oscar.env),
+            f"{c.oscar.label} > {c.baseline.label}",
+            f"{c.seeds[0]} vs {c.seeds[1]}",
+            *(getattr(c, score).format(2) for score in SCORES),
+        ]
+        for c in comparisons
+    ]
+    return _markdown(header, rows)

@@ -1,13 +1,17 @@
-"""``oscar-plot`` / ``python -m torchrl_oscar.plot``: a sweep's learning curves and results table.
+"""``oscar-plot`` / ``python -m torchrl_oscar.plot``: a sweep's learning curves and results tables.
 
 Examples::
 
     oscar-plot multirun/fig2a_mountaincar_curves           # -> multirun/.../mountaincar.png
     oscar-plot multirun/fig2b_mountaincar_lambda --out docs/img/fig2b --table docs/fig2b.md
 
-Reads every ``results.csv`` below the given folders, groups the runs by their metadata
-(env, algorithm, λ) and writes one PNG per environment: mean ± 1 std across seeds per real
-episode, one line per algorithm (or per λ in an ablation). Prints the results table (Markdown).
+Reads every run (``results.csv`` + ``run.json``) below the given folders, groups the runs by
+their ``run.json`` (env, algorithm, λ) and writes two PNGs per environment, one line per
+algorithm (or per λ in an ablation): ``<env>.png``, mean ± 1 std across seeds per real
+episode, and ``<env>_iqm.png``, the IQM across seeds with 95 % stratified-bootstrap CIs.
+Prints the results table (Markdown; mean ± std and IQM [95 % CI] of each score), the
+probability of improvement of OSCAR over each baseline of the same env, and the commits that
+wrote the runs. Each env's solving bar is its runs' ``run.json`` ``solved_return``.
 """
 
 from __future__ import annotations
@@ -15,21 +19,28 @@ from __future__ import annotations
 import argparse
 from collections import defaultdict
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from torchrl_oscar.analysis import (
     ALGO_LABELS,
+    BOOTSTRAP_REPS,
+    BOOTSTRAP_SEED,
+    CURVE_REPS,
     ENV_LABELS,
     GroupKey,
     RunResults,
+    commit_counts,
     group_runs,
+    improvement_table,
+    improvements,
     load_runs,
+    solved_returns,
     summary_table,
 )
-from torchrl_oscar.plotting import plot_learning_curves
-from torchrl_oscar.tasks import TASK_NAMES, get_task
+from torchrl_oscar.figures import plot_iqm_curves, plot_learning_curves
 
-__all__ = ["main", "plot_sweep"]
+__all__ = ["SweepPlots", "main", "plot_sweep"]
 
 
 def _title(env: str, keys: Sequence[GroupKey]) -> str:
@@ -40,58 +51,125 @@ def _title(env: str, keys: Sequence[GroupKey]) -> str:
     return f"{env_label}: " + " vs ".join(ALGO_LABELS.get(a, a) for a in algos)
 
 
-def solved_returns(envs: Sequence[str]) -> dict[str, float | None]:
-    """Each task's solving bar (:attr:`Task.solved_return`); ``None`` for unknown envs."""
-    return {env: get_task(env).solved_return if env in TASK_NAMES else None for env in envs}
+@dataclass(frozen=True)
+class SweepPlots:
+    """What :func:`plot_sweep` made.
+
+    Attributes:
+        pngs: per env, ``<env>.png`` (mean ± std) then ``<env>_iqm.png`` (IQM, 95 % CIs).
+        table: the Markdown results table, one line per group.
+        improvement_table: the Markdown table of ``P(OSCAR > baseline)`` per env ("" if no
+            env has both).
+        runs: the runs read.
+    """
+
+    pngs: list[Path]
+    table: str
+    improvement_table: str
+    runs: list[RunResults]
+
+    @property
+    def markdown(self) -> str:
+        """Both tables, as ``--table`` writes them."""
+        return "\n\n".join(t for t in (self.table, self.improvement_table) if t) + "\n"
 
 
 def plot_sweep(
-    roots: Sequence[Path | str], out_dir: Path | str
-) -> tuple[list[Path], str, list[RunResults]]:
-    """Write ``<out_dir>/<env>.png`` for every env below ``roots``; return the PNGs, the
-    Markdown results table and the runs read."""
+    roots: Sequence[Path | str],
+    out_dir: Path | str,
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    curve_reps: int = CURVE_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> SweepPlots:
+    """Write ``<out_dir>/<env>.png`` and ``<out_dir>/<env>_iqm.png`` for every env below
+    ``roots`` and build the tables (``reps`` / ``curve_reps`` bootstrap resamples for the
+    tables / the IQM curves, seeded with ``seed``).
+
+    Raises:
+        FileNotFoundError: see :func:`~torchrl_oscar.analysis.load_runs`.
+        ValueError: malformed metadata, a seed twice in a group, or runs of one env with
+            different solving bars.
+    """
     runs = load_runs(roots)
     groups = group_runs(runs)
+    bars = solved_returns(runs)
     by_env: dict[str, dict[GroupKey, list[RunResults]]] = defaultdict(dict)
     for key, members in groups.items():
         by_env[key.env][key] = members
-    bars = solved_returns(list(by_env))
-    pngs = [
-        plot_learning_curves(
-            {key.label: members for key, members in env_groups.items()},
-            Path(out_dir) / f"{env}.png",
-            title=_title(env, list(env_groups)),
-            solved_return=bars[env],
+    pngs = []
+    for env, env_groups in by_env.items():
+        labelled = {key.label: members for key, members in env_groups.items()}
+        title = _title(env, list(env_groups))
+        out = Path(out_dir)
+        pngs.append(
+            plot_learning_curves(labelled, out / f"{env}.png", title=title, solved_return=bars[env])
         )
-        for env, env_groups in by_env.items()
-    ]
-    return pngs, summary_table(groups, bars), runs
+        pngs.append(
+            plot_iqm_curves(
+                labelled,
+                out / f"{env}_iqm.png",
+                title=title,
+                solved_return=bars[env],
+                reps=curve_reps,
+                seed=seed,
+            )
+        )
+    return SweepPlots(
+        pngs=pngs,
+        table=summary_table(groups, bars, reps=reps, seed=seed),
+        improvement_table=improvement_table(improvements(groups, reps=reps, seed=seed)),
+        runs=runs,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="oscar-plot", description=__doc__.split("\n\n")[0].split(": ", 1)[-1]
     )
-    parser.add_argument("roots", nargs="+", type=Path, help="sweep folders or results.csv files")
+    parser.add_argument(
+        "roots", nargs="+", type=Path, help="sweep or run folders, or results.csv files"
+    )
     parser.add_argument(
         "--out", type=Path, help="folder for the PNGs (default: the first root's folder)"
     )
-    parser.add_argument("--table", type=Path, help="also write the Markdown table to this file")
+    parser.add_argument("--table", type=Path, help="also write the Markdown tables to this file")
+    parser.add_argument(
+        "--reps",
+        type=int,
+        default=BOOTSTRAP_REPS,
+        help=f"bootstrap resamples for the tables' CIs (default {BOOTSTRAP_REPS}; the IQM "
+        f"curves use {CURVE_REPS} or fewer)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=BOOTSTRAP_SEED,
+        help=f"the bootstrap's seed (default {BOOTSTRAP_SEED})",
+    )
     args = parser.parse_args(argv)
+    if args.reps < 1:
+        parser.error(f"--reps must be at least 1, not {args.reps}")
     out = args.out or (args.roots[0] if args.roots[0].is_dir() else args.roots[0].parent)
     try:
-        pngs, table, runs = plot_sweep(args.roots, out)
+        plots = plot_sweep(
+            args.roots, out, reps=args.reps, curve_reps=min(args.reps, CURVE_REPS), seed=args.seed
+        )
     except (FileNotFoundError, ValueError) as error:
         parser.error(str(error))
     if args.table:
         args.table.parent.mkdir(parents=True, exist_ok=True)
-        args.table.write_text(table + "\n")
-    commits = sorted({r.commit for r in runs})
-    print(table)
-    print(f"\n{len(runs)} runs, commits {', '.join(commits)}")
+        args.table.write_text(plots.markdown)
+    print(plots.table)
+    if plots.improvement_table:
+        print("\nProbability of improvement (a random OSCAR seed beats a random baseline seed):\n")
+        print(plots.improvement_table)
+    commits = commit_counts(plots.runs)
+    listed = ", ".join(f"{c} ({n} run{'s' if n > 1 else ''})" for c, n in commits.items())
+    print(f"\n{len(plots.runs)} runs; commits (run.json, resumes included): {listed}")
     if len(commits) > 1:
-        print("note: the runs come from different commits (the results.csv '# commit' lines)")
-    for png in pngs:
+        print("note: the runs come from different commits")
+    for png in plots.pngs:
         print(f"wrote {png}")
 
 
