@@ -10,7 +10,8 @@ from omegaconf import OmegaConf
 
 from torchrl_oscar import get_task
 from torchrl_oscar.training import CONF_DIR, ConfigError, compose, validate
-from torchrl_oscar.training.factories import make_components, make_logger
+from torchrl_oscar.training.factories import make_components
+from torchrl_oscar.training.loggers import make_logger
 
 ENVS = sorted(p.stem for p in (CONF_DIR / "env").glob("*.yaml"))
 ALGOS = sorted(p.stem for p in (CONF_DIR / "algo").glob("*.yaml"))
@@ -102,10 +103,33 @@ def test_the_stable_keys_exist_and_are_overridable() -> None:
     assert cfg.hydra.job.chdir in (None, False)
 
 
-def test_swappable_components_are_targets() -> None:
-    cfg = compose([])
-    for key in ("algo.sindy", "algo.sampler", "algo.network.actor", "algo.network.critic"):
-        assert OmegaConf.select(cfg, f"{key}._target_"), key
+def test_swappable_components_are_targets(tmp_path) -> None:
+    """A user's own library and sampler, named by dotted path, are what a run trains with:
+    SINDy's equations are written in the library's feature names and the sampler drew the
+    imagined models (``custom_components`` is importable as pytest puts ``tests/`` on the
+    path)."""
+    import custom_components
+
+    from torchrl_oscar.training import run
+
+    custom_components.CountingSampler.instances.clear()
+    overrides = [
+        "+algo.library._target_=custom_components.TaggedLibrary",
+        "+algo.library.n_inputs=3",
+        "algo.sampler._target_=custom_components.CountingSampler",
+        *("episodes=1", "env.max_steps=40", "progress=false", "logger=none"),
+        *("algo.eval_episodes=0", "algo.imagined_batch=8", "algo.imagined_steps=4"),
+        *("algo.sindy.n_models=3", "algo.network.actor.num_cells=[16]"),
+        *("algo.network.critic.num_cells=[16]", f"run_dir={tmp_path}"),
+    ]
+    run(compose(overrides))
+    equations = (tmp_path / "equations.txt").read_text()
+    fitted = [line for line in equations.splitlines() if "' = " in line]
+    assert len(fitted) == 2 and all("usr_" in line for line in fitted), equations
+    assert "sin(" not in equations and "cos(" not in equations  # the task's library is unused
+    samplers = custom_components.CountingSampler.instances
+    assert samplers and samplers[0].drawn > 0
+    assert samplers[0].ball.n_features == 7  # the user's library sized the ball
 
 
 def test_unknown_group_options_name_the_allowed_ones() -> None:
@@ -126,11 +150,21 @@ def test_unknown_group_options_name_the_allowed_ones() -> None:
         ("algo.ball.scale=-0.1", r"algo.ball.scale=-0.1 is invalid: must be a finite number >= 0"),
         ("algo.ball.ridge=0", r"algo.ball.ridge=0 is invalid: must be a finite number > 0"),
         ("algo.imagined_batch=0", r"algo.imagined_batch=0 is invalid: must be an integer >= 1"),
-        ("algo.batch_size=-4", r"algo.batch_size=-4 is invalid"),
+        ("algo=sac algo.batch_size=-4", r"algo.batch_size=-4 is invalid"),
         ("episodes=0", r"episodes=0 is invalid"),
         ("algo.sac.gamma=1.5", r"algo.sac.gamma=1.5 is invalid: must lie in \(0, 1\]"),
         ("env.name=cartpole", r"env.name='cartpole' is invalid: allowed: mountaincar, acrobot"),
-        ("resume=/nonexistent/run", r"resume='/nonexistent/run' is invalid: must be a run dir"),
+        (
+            "env.name=acrobot",
+            r"env.name='acrobot' contradicts env='mountaincar'.*conf/paper/mountaincar_oscar.yaml",
+        ),
+        ("algo.name=sac", r"algo.name='sac' contradicts algo='oscar'"),
+        (
+            "algo.updates_per_real_step=1",
+            r"algo.updates_per_real_step=1 is invalid: must be 0 when algo.model_in_state=true",
+        ),
+        ("algo.model_env.on_limits=stop", r"algo.model_env.on_limits='stop' is invalid: allowed"),
+        ("algo=sindy_sac +algo.ball.scale=0.1", r"algo sindy_sac samples no models"),
         ("algo=sac algo.model_in_state=true", r"algo.model_in_state=True is invalid: needs a"),
         (
             "algo.imagined_steps_per_real_step=0.5",

@@ -160,7 +160,7 @@ def test_limits_can_truncate_instead_of_terminate() -> None:
     task, ball, states = _ball("mountaincar")
     sampler = ModelSampler(ball, scale=10.0, seed=2)
     env = OscarModelEnv(
-        task, sampler, TensorStartStates(states), batch_size=32, limits_terminate=False
+        task, sampler, TensorStartStates(states), batch_size=32, on_limits="truncate"
     )
     td = env.rollout(20, break_when_any_done=False)
     outside = task.out_of_limits(td["next", "observation"]) & ~task.terminated(
@@ -219,3 +219,18 @@ def test_bad_construction_is_rejected() -> None:
         OscarModelEnv(
             task, ModelSampler(ball, 0.1, dtype=torch.float64), TensorStartStates(states), 4
         )
+
+
+@pytest.mark.parametrize("name", ["acrobot", "swingup"])
+def test_cos_sin_limits_never_fire_after_renormalisation(name) -> None:
+    """Table 1's |cos|, |sin| < 1.1 cannot end an imagined episode: every predicted state is
+    put back on the unit circle first, so only the other limits (positions, velocities) act."""
+    task = get_task(name)
+    generator = torch.Generator().manual_seed(0)
+    states = torch.randn(10_000, task.obs_dim, generator=generator) * 100.0
+    angles = [i for pair in task.angle_pairs for i in pair]
+    others = [i for i in range(task.obs_dim) if i not in angles]
+    low, high = torch.tensor(task.limits_low), torch.tensor(task.limits_high)
+    states[:, others] = states[:, others].clamp(low[others] * 0.99, high[others] * 0.99)
+    assert task.out_of_limits(states).all()  # far off the circle: outside the 1.1 box
+    assert not task.out_of_limits(task.renormalize(states)).any()

@@ -1,16 +1,30 @@
-"""The Dyna loop end to end with real components and tiny budgets."""
+"""The Dyna loop end to end with real components and tiny budgets: what a run writes, and
+resume after clean stops, crashes, SIGTERM and SIGKILL."""
 
 from __future__ import annotations
 
 import csv
 import itertools
+import json
+import math
+import os
+import random
 import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
+import pandas as pd
 import pytest
 from training_utils import tiny
 
+from torchrl_oscar.results import RESULT_COLUMNS, read_run
 from torchrl_oscar.training import ConfigError, compose, run
-from torchrl_oscar.training.records import RESULT_COLUMNS, read_results
+from torchrl_oscar.training.checkpointing import CHECKPOINT_DIR, latest_checkpoint
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize(
@@ -20,16 +34,17 @@ from torchrl_oscar.training.records import RESULT_COLUMNS, read_results
 def test_smoke_run_of_every_algorithm_on_every_env(algo, env, tmp_path) -> None:
     summary = run(compose(tiny(algo, env, tmp_path)))
     assert len(summary.returns) == 2
-    meta, rows = read_results(tmp_path / "results.csv")
+    meta, rows = read_run(tmp_path)
     assert [int(r["episode"]) for r in rows] == [1, 2]
-    assert meta["env"] == env and meta["algo"] == algo and meta["seed"] == "0"
+    assert (meta.env, meta.algo, meta.seed) == (env, algo, 0)
+    assert (meta.ball_scale is not None) == (algo == "oscar")  # only OSCAR samples from the ball
     assert all(r["length"] <= 60 for r in rows)
     assert rows[-1]["env_steps"] == sum(r["length"] for r in rows)
-    assert (tmp_path / "returns.png").stat().st_size > 5_000
-    assert (tmp_path / "checkpoint" / "state.pt").exists()
+    assert latest_checkpoint(tmp_path) is not None
     assert (tmp_path / "config.yaml").exists()
-    losses = {k for k in summary.last_metrics if k.startswith("loss/")}
-    assert {"loss/actor", "loss/qvalue"} <= losses  # SAC really trained
+    losses = {k: v for k, v in summary.last_metrics.items() if k.startswith("loss/")}
+    assert {"loss/actor", "loss/qvalue"} <= set(losses)
+    assert all(math.isfinite(v) for v in losses.values()), losses
     if algo != "sac":
         text = (tmp_path / "equations.txt").read_text()
         assert "# episode 1" in text and "# episode 2" in text
@@ -41,11 +56,19 @@ def test_smoke_run_of_every_algorithm_on_every_env(algo, env, tmp_path) -> None:
         assert (scalars / namespace).is_dir(), namespace
 
 
-def test_results_file_has_the_documented_columns(tmp_path) -> None:
-    run(compose(tiny("sac", "mountaincar", tmp_path)))
-    lines = [line for line in (tmp_path / "results.csv").read_text().splitlines() if line[0] != "#"]
-    header = next(csv.reader(lines))
-    assert tuple(header) == RESULT_COLUMNS
+def test_results_open_with_pandas_and_dictreader_and_metadata_sits_beside(tmp_path) -> None:
+    summary = run(compose(tiny("sac", "acrobot", tmp_path, "seed=3")))
+    frame = pd.read_csv(tmp_path / "results.csv")
+    assert tuple(frame.columns) == RESULT_COLUMNS
+    assert frame["return"].tolist() == pytest.approx(summary.returns)
+    assert frame["env_steps"].tolist() == frame["length"].cumsum().tolist()
+    with (tmp_path / "results.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["episode"]) for r in rows] == [1, 2]
+    metadata = json.loads((tmp_path / "run.json").read_text())
+    assert metadata["env"] == "acrobot" and metadata["algo"] == "sac" and metadata["seed"] == 3
+    assert metadata["ball_scale"] is None and metadata["solved_return"] == -100.0
+    assert metadata["commit"] and metadata["resumes"] == []
 
 
 def test_same_seed_gives_identical_first_losses(tmp_path) -> None:
@@ -57,62 +80,123 @@ def test_same_seed_gives_identical_first_losses(tmp_path) -> None:
     assert a.first_losses != c.first_losses
 
 
-@pytest.mark.parametrize("algo", ["oscar", "sindy_sac", "sac"])
-def test_resume_continues_exactly_like_an_uninterrupted_run(algo, tmp_path) -> None:
-    straight = run(compose(tiny(algo, "mountaincar", tmp_path / "straight", "episodes=4")))
-    first = tiny(algo, "mountaincar", tmp_path / "split", "episodes=2")
-    run(compose(first))
-    resumed = run(
-        compose(
-            tiny(
-                algo,
-                "mountaincar",
-                tmp_path / "split",
-                "episodes=4",
-                f"resume={tmp_path / 'split'}",
-            )
-        )
-    )
+def _rows_without_wall_time(run_dir: Path) -> list[dict[str, float]]:
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in read_run(run_dir)[1]]
+
+
+def _csv_scalars(run_dir: Path, exp_name: str) -> dict[str, list[str]]:
+    scalars = run_dir / exp_name / "scalars"
+    return {str(p.relative_to(scalars)): p.read_text().splitlines() for p in scalars.rglob("*.csv")}
+
+
+@pytest.mark.parametrize(
+    ("algo", "env"),
+    [
+        ("oscar", "mountaincar"),
+        ("sindy_sac", "mountaincar"),
+        ("sac", "mountaincar"),
+        ("oscar", "acrobot"),
+        ("oscar", "swingup"),
+    ],
+)
+def test_resume_continues_exactly_like_an_uninterrupted_run(algo, env, tmp_path) -> None:
+    straight = run(compose(tiny(algo, env, tmp_path / "straight", "episodes=4")))
+    run(compose(tiny(algo, env, tmp_path / "split", "episodes=2")))
+    split = tmp_path / "split"
+    resumed = run(compose(tiny(algo, env, split, "episodes=4", f"resume={split}")))
     assert resumed.returns == straight.returns[2:]
     assert resumed.last_metrics["loss/qvalue"] == straight.last_metrics["loss/qvalue"]
     assert resumed.last_metrics["loss/actor"] == straight.last_metrics["loss/actor"]
-    _, rows = read_results(tmp_path / "split" / "results.csv")
-    assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4]
-    assert (tmp_path / "split" / "config_resumed.yaml").exists()
+    assert _rows_without_wall_time(split) == _rows_without_wall_time(tmp_path / "straight")
+    assert (split / "config_resumed.yaml").exists()
+    meta, _ = read_run(split)
+    assert [r["after_episode"] for r in meta.resumes] == [2]
+    # the CSV logger's scalars continue where the checkpoint was: each step once
+    exp = f"{env}_{algo}_seed0"
+    assert (
+        _csv_scalars(split, exp)["train/return.csv"]
+        == _csv_scalars(tmp_path / "straight", exp)["train/return.csv"]
+    )
+    if algo != "sac":
+        assert (split / "equations.txt").read_text().count("# episode") == (
+            (tmp_path / "straight" / "equations.txt").read_text().count("# episode")
+        )
 
 
-def test_a_crash_keeps_every_finished_episode(tmp_path, monkeypatch) -> None:
+def test_a_crash_keeps_every_finished_episode_and_resume_drops_what_came_after(
+    tmp_path, monkeypatch
+) -> None:
     import torchrl_oscar.training.dyna as dyna
 
     calls = {"n": 0}
     original = dyna._imagine
 
-    def crash_in_second_dyna_phase(*args, **kwargs):
+    def crash_in_third_dyna_phase(*args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 2:
+        if calls["n"] == 3:
             raise RuntimeError("simulated crash")
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(dyna, "_imagine", crash_in_second_dyna_phase)
+    overrides = tiny("oscar", "mountaincar", tmp_path, "episodes=4", "checkpoint_every=2")
+    monkeypatch.setattr(dyna, "_imagine", crash_in_third_dyna_phase)
     with pytest.raises(RuntimeError, match="simulated crash"):
-        run(compose(tiny("oscar", "mountaincar", tmp_path, "episodes=3", "checkpoint_every=1")))
-    _, rows = read_results(tmp_path / "results.csv")
-    assert [int(r["episode"]) for r in rows] == [1]
-    assert (tmp_path / "checkpoint" / "state.pt").exists()
+        run(compose(overrides))
+    assert [int(r["episode"]) for r in read_run(tmp_path)[1]] == [1, 2]
+    assert latest_checkpoint(tmp_path).name.endswith("000002")
+    monkeypatch.setattr(dyna, "_imagine", original)
+    straight = run(compose(tiny("oscar", "mountaincar", tmp_path / "straight", "episodes=4")))
+    resumed = run(compose([*overrides, f"resume={tmp_path}"]))
+    assert resumed.returns == straight.returns[2:]
+    text = (tmp_path / "equations.txt").read_text()
+    assert [line.split(",")[0] for line in text.splitlines() if line.startswith("# episode")] == [
+        "# episode 1",
+        "# episode 2",
+        "# episode 3",
+        "# episode 4",
+    ]
 
 
-def test_wandb_offline_run_holds_our_metrics(tmp_path) -> None:
+def _wandb_runs(run_dir: Path) -> list[Path]:
+    return sorted((run_dir / "wandb").glob("offline-run-*"))
+
+
+def test_wandb_offline_run_holds_our_metrics_and_a_resume_continues_its_id(tmp_path) -> None:
     run(compose(tiny("oscar", "mountaincar", tmp_path, "logger=wandb")))
-    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    runs = _wandb_runs(tmp_path)
     assert len(runs) == 1
     blobs = b"".join(p.read_bytes() for p in runs[0].rglob("*.wandb"))
-    for key in (
-        b"train/return",
-        b"loss/qvalue",
-        b"model/one_step_error_ratio",
-        b"ball/logdet_shape",
-    ):
+    for key in (b"train/return", b"loss/qvalue", b"model/one_step_error_ratio", b"model/equations"):
         assert key in blobs, key
+    run_id = runs[0].name.rsplit("-", 1)[-1]
+    more = ["logger=wandb", "episodes=3", "resume=auto"]
+    run(compose(tiny("oscar", "mountaincar", tmp_path, *more)))
+    resumed = [r for r in _wandb_runs(tmp_path) if r != runs[0]]
+    assert [r.name.rsplit("-", 1)[-1] for r in resumed] == [run_id]  # the same W&B run
+    record = b"".join(p.read_bytes() for p in resumed[0].rglob("*.wandb"))
+    assert run_id.encode() in record and b"_step" in record  # rewound: resume_from=<id>?_step=
+
+
+def test_tensorboard_resume_purges_the_steps_after_the_checkpoint(tmp_path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def steps(run_dir: Path) -> list[tuple[int, float]]:
+        acc = EventAccumulator(str(run_dir / "mountaincar_sac_seed0"))
+        acc.Reload()
+        return [(e.step, e.value) for e in acc.Scalars("train/return")]
+
+    straight = tmp_path / "straight"
+    run(compose(tiny("sac", "mountaincar", straight, "logger=tensorboard", "episodes=3")))
+    split = tmp_path / "split"
+    run(compose(tiny("sac", "mountaincar", split, "logger=tensorboard", "episodes=2")))
+    # what a process killed after its checkpoint would leave: an event past the checkpoint
+    from torch.utils.tensorboard import SummaryWriter
+
+    stale = SummaryWriter(str(split / "mountaincar_sac_seed0"))
+    stale.add_scalar("train/return", 12345.0, global_step=150)
+    stale.close()
+    more = ["logger=tensorboard", "episodes=3", "resume=auto"]
+    run(compose(tiny("sac", "mountaincar", split, *more)))
+    assert steps(split) == steps(straight)
 
 
 def test_bad_config_fails_before_any_training(tmp_path) -> None:
@@ -121,17 +205,24 @@ def test_bad_config_fails_before_any_training(tmp_path) -> None:
     assert not (tmp_path / "results.csv").exists()
 
 
-def test_plot_runs_draws_real_results(tmp_path) -> None:
-    from torchrl_oscar.plotting import plot_runs
+def _train(*overrides: str, cwd: Path | None = None, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "torchrl_oscar.train", *overrides],
+        cwd=cwd or REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
 
-    run(compose(tiny("sac", "mountaincar", tmp_path / "a")))
-    run(compose(tiny("sac", "mountaincar", tmp_path / "b", "seed=1")))
-    runs = {"seed 0": tmp_path / "a" / "results.csv", "seed 1": tmp_path / "b" / "results.csv"}
-    for evaluation in (False, True):
-        png = plot_runs(
-            runs, tmp_path / f"curves_{evaluation}.png", title="t", evaluation=evaluation
-        )
-        assert png.stat().st_size > 10_000
+
+def test_cli_config_error_is_one_line_and_exit_status_2(tmp_path) -> None:
+    process = _train(f"run_dir={tmp_path / 'r'}", "algo.ball.scale=-1", "progress=false")
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert lines[-1].startswith("oscar-train: error: algo.ball.scale=-1")
+    assert "Traceback" not in err
 
 
 def test_rerunning_a_finished_run_changes_nothing(tmp_path, capsys) -> None:
@@ -145,29 +236,104 @@ def test_rerunning_a_finished_run_changes_nothing(tmp_path, capsys) -> None:
     assert not (tmp_path / "config_resumed.yaml").exists()
 
 
+def test_a_fresh_run_refuses_a_folder_holding_a_checkpoint(tmp_path) -> None:
+    run(compose(tiny("sac", "mountaincar", tmp_path)))
+    with pytest.raises(ConfigError, match="already holds a run's checkpoint"):
+        run(compose(tiny("sac", "mountaincar", tmp_path)))
+
+
 def test_resume_refuses_other_settings(tmp_path) -> None:
     run(compose(tiny("oscar", "mountaincar", tmp_path)))
     changed = tiny("oscar", "mountaincar", tmp_path, "resume=auto", "episodes=3")
     with pytest.raises(ConfigError, match=r"algo.ball.scale: 0.1 -> 0.3"):
         run(compose([*changed, "algo.ball.scale=0.3"]))
     run(compose(changed))  # a longer run is a continuation
-    meta, rows = read_results(tmp_path / "results.csv")
+    meta, rows = read_run(tmp_path)
     assert [int(r["episode"]) for r in rows] == [1, 2, 3]
-    assert any(key.startswith("resumed after episode 2") for key in meta)
+    assert meta.resumes == [{"after_episode": 2, "commit": meta.commit}]
 
 
-def test_resume_auto_recovers_a_checkpoint_cut_between_its_renames(tmp_path) -> None:
+@pytest.mark.parametrize("resume", ["auto", "by_name"])
+def test_resume_recovers_from_a_save_cut_short(tmp_path, resume) -> None:
     run(compose(tiny("sac", "mountaincar", tmp_path)))
-    (tmp_path / "checkpoint").rename(tmp_path / "checkpoint.old")  # crash after the 1st rename
-    (tmp_path / "checkpoint").mkdir()  # and a half-written new one
-    resumed = run(compose(tiny("sac", "mountaincar", tmp_path, "resume=auto", "episodes=3")))
+    checkpoints = tmp_path / CHECKPOINT_DIR
+    # a save of episode 3 killed before its publishing rename: a hidden, half-written stage
+    stage = checkpoints / ".checkpoint-000000000003.stage-0123abcd"
+    shutil.copytree(latest_checkpoint(tmp_path), stage)
+    (stage / "manifest.json").unlink()
+    value = "auto" if resume == "auto" else str(tmp_path)
+    resumed = run(compose(tiny("sac", "mountaincar", tmp_path, f"resume={value}", "episodes=3")))
     assert len(resumed.returns) == 1
-    assert not (tmp_path / "checkpoint.old").exists()
+    assert not stage.exists()
+    assert latest_checkpoint(tmp_path).name.endswith("000003")
+
+
+def test_resume_by_name_without_a_checkpoint_fails_naming_the_folder(tmp_path) -> None:
+    with pytest.raises(ConfigError, match=r"resume='.*nowhere' is invalid"):
+        run(compose(tiny("sac", "mountaincar", tmp_path, f"resume={tmp_path / 'nowhere'}")))
 
 
 def test_resume_auto_without_a_checkpoint_warns_and_starts_afresh(tmp_path) -> None:
     run(compose(tiny("sac", "mountaincar", tmp_path)))
-    shutil.rmtree(tmp_path / "checkpoint")
+    shutil.rmtree(tmp_path / CHECKPOINT_DIR)
     with pytest.warns(UserWarning, match="no checkpoint; starting it afresh"):
         fresh = run(compose(tiny("sac", "mountaincar", tmp_path, "resume=auto")))
     assert len(fresh.returns) == 2
+
+
+def _wait_for_rows(run_dir: Path, n: int, process: subprocess.Popen, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        path = run_dir / "results.csv"
+        if path.is_file() and len(path.read_text().splitlines()) > n:
+            return
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.05)
+    raise AssertionError(f"no {n} rows within {timeout} s")
+
+
+def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path) -> None:
+    run_dir = tmp_path / "run"
+    overrides = tiny("sac", "mountaincar", run_dir, "episodes=200", "checkpoint_every=50")
+    process = _train(*overrides, "logger=none")
+    _wait_for_rows(run_dir, 2, process, timeout=300)
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "Traceback" not in err
+    rows = read_run(run_dir)[1]
+    assert 2 <= len(rows) < 200
+    assert latest_checkpoint(run_dir).name.endswith(f"{len(rows):012d}")  # off-period save
+    assert "stopped by SIGTERM" in err
+
+
+def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_rows(tmp_path) -> None:
+    """Kill a run with SIGKILL at random moments (mid-episode, mid-checkpoint), resume it by
+    name each time, and compare every row with an uninterrupted run."""
+    base = ["checkpoint_every=1", "logger=none", "episodes=8"]
+    straight = tmp_path / "straight"
+    done = _train(*tiny("oscar", "mountaincar", straight, *base))
+    assert done.wait(timeout=600) == 0, done.communicate()
+    expected = _rows_without_wall_time(straight)
+    killed = tmp_path / "killed"
+    rng = random.Random(0)
+    kills = 0
+    for attempt in range(12):
+        resume = [f"resume={killed}"] if latest_checkpoint(killed) is not None else []
+        process = _train(*tiny("oscar", "mountaincar", killed, *base), *resume)
+        if kills < 3 and attempt < 10:
+            start = time.monotonic()
+            rows_before = len(read_run(killed)[1]) if (killed / "run.json").exists() else 0
+            _wait_for_rows(killed, rows_before + 1, process, timeout=300)  # in the loop
+            time.sleep(rng.uniform(0.0, 0.5))  # then mid-episode, mid-checkpoint, ...
+            if process.poll() is None:
+                os.kill(process.pid, signal.SIGKILL)
+                process.wait(timeout=60)
+                kills += 1
+                continue
+            assert time.monotonic() - start < 600
+        assert process.wait(timeout=600) == 0, process.communicate()
+        if len(read_run(killed)[1]) == 8:
+            break
+    assert kills >= 2
+    assert _rows_without_wall_time(killed) == expected

@@ -10,7 +10,6 @@ TINY = [
     "algo.warmup_episodes=1",
     "algo.eval_every=1",
     "algo.eval_episodes=1",
-    "algo.batch_size=16",
     "progress=false",
     "algo.network.actor.num_cells=[32,32]",
     "algo.network.critic.num_cells=[32,32]",
@@ -26,6 +25,8 @@ TINY_MODEL = [
 def tiny(algo: str, env: str, run_dir: Path, *extra: str) -> list[str]:
     """Overrides for a seconds-long run of ``algo`` on ``env`` writing into ``run_dir``."""
     overrides = [f"env={env}", f"algo={algo}", f"run_dir={run_dir}", *TINY]
+    if algo != "oscar":  # OSCAR's SAC batch is the imagined batch
+        overrides.append("algo.batch_size=16")
     if algo != "sac":
         overrides += TINY_MODEL
     return overrides + list(extra)

@@ -1,7 +1,6 @@
 # OSCAR (Algorithm 2): E-SINDy + confidence ball + Thompson-sampled models; SAC on s ‖ vec(W)
 # trained Dyna-style on imagined batches that are consumed directly (not stored).
 name: oscar
-model: ensemble            # models sampled from the ball (sindy_sac: center; sac: none)
 model_in_state: true       # actor and critics read the extended state s ‖ vec(W)
 warmup_episodes: 1         # random-policy episodes before the first fit
 imagined_batch: 512        # b: imagined environments per step (= SAC batch)
@@ -9,10 +8,8 @@ imagined_steps: 5000       # N_m imagined steps (one SAC update each) per real e
 imagined_steps_per_real_step: null  # alternative to imagined_steps: N_m = this x episode length
 eval_every: 5              # episodes between evaluations of the deterministic policy
 eval_episodes: 1
-batch_size: 256            # replay batch (SINDy-SAC, SAC)
-updates_per_real_step: 0   # model-free updates during real episodes (SAC: 1)
+updates_per_real_step: 0   # must be 0: the real buffer holds no W for s ‖ vec(W)
 real_buffer_size: 1000000
-imagined_buffer_size: 0    # SINDy-SAC stores imagined transitions; OSCAR does not
 ball:
   scale: 0.1               # lambda: beta ~ U[0, lambda]
   ridge: 1.0e-3            # alpha in Lambda + alpha I
@@ -33,7 +30,7 @@ sampler:                   # the model sampler; called with (ball, scale, seed)
 model_env:
   resample: step           # fresh models every imagined step (the paper) or once per episode
   acting_model: true       # act on a different sampled model m' (Algorithm 2, lines 21-25)
-  limits_terminate: true   # leaving Table-1 limits is terminal (the paper's done)
+  on_limits: terminate     # leaving Table-1 limits: terminate (authors' code) | truncate (App. D text)
   clamp_physics: false     # apply the simulator's own clipping (MountainCar wall) first
 network:
   actor:

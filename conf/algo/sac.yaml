@@ -1,17 +1,12 @@
 # SAC: model-free, one update per real step from the real replay buffer (batch 256, no LayerNorm).
 name: sac
-model: none
 model_in_state: false
 warmup_episodes: 1
-imagined_batch: 0
-imagined_steps: 0
-imagined_steps_per_real_step: null
 eval_every: 5
 eval_episodes: 1
-batch_size: 256
+batch_size: 256            # replay batch of the updates during real episodes
 updates_per_real_step: 1
 real_buffer_size: 1000000
-imagined_buffer_size: 0
 network:
   actor:
     _target_: torchrl_oscar.agents.make_actor

@@ -1,7 +1,6 @@
 # SINDy-SAC (Arora et al. 2022): Dyna with the single centre model; imagined transitions are
 # stored in a second replay buffer and SAC trains from it. Networks read the state only.
 name: sindy_sac
-model: center              # only the ball centre W_hat (no sampling)
 model_in_state: false
 warmup_episodes: 1         # random-policy episodes before the first fit
 imagined_batch: 512        # b: imagined environments per step
@@ -9,12 +8,11 @@ imagined_steps: 5000       # N_m imagined steps (one SAC update each) per real e
 imagined_steps_per_real_step: null  # alternative to imagined_steps: N_m = this x episode length
 eval_every: 5              # episodes between evaluations of the deterministic policy
 eval_episodes: 1
-batch_size: 256            # replay batch (SINDy-SAC, SAC)
+batch_size: 256            # SAC batch from the imagined replay buffer
 updates_per_real_step: 0   # model-free updates during real episodes (SAC: 1)
 real_buffer_size: 1000000
 imagined_buffer_size: 1000000
 ball:
-  scale: 0.1               # lambda: beta ~ U[0, lambda]
   ridge: 1.0e-3            # alpha in Lambda + alpha I
 library: null              # a FeatureLibrary _target_; null: the task's (paper) library
 sindy:                     # the SINDy fitter; swap with any callable(library, n_states, seed)
@@ -26,14 +24,14 @@ sindy:                     # the SINDy fitter; swap with any callable(library, n
   aggregation: median
   fitter: gram             # pysindy | gram: same models, gram refits in ms (docs/sindy_fitters.md)
   bagging: poisson         # gram: online Poisson(1) bags kept between fits | bootstrap (pysindy's)
-sampler:                   # the model sampler; called with (ball, scale, seed)
+sampler:                   # the model sampler; called with (ball, scale=0, seed): the centre
   _target_: torchrl_oscar.ModelSampler
   _partial_: true
   mode: center
 model_env:
   resample: step           # fresh models every imagined step (the paper) or once per episode
   acting_model: false
-  limits_terminate: true   # leaving Table-1 limits is terminal (the paper's done)
+  on_limits: terminate     # leaving Table-1 limits: terminate (authors' code) | truncate (App. D text)
   clamp_physics: false     # apply the simulator's own clipping (MountainCar wall) first
 network:
   actor:

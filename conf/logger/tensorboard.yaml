@@ -1,3 +1,3 @@
 # TensorBoard event files under <run_dir>/<exp_name>/.
-_target_: torchrl.record.loggers.tensorboard.TensorboardLogger
+_target_: torchrl_oscar.training.loggers.ResumableTensorboardLogger
 _partial_: true

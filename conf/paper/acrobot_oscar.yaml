@@ -1,5 +1,6 @@
 # @package _global_
 # The paper's settings for oscar on acrobot (DESIGN.md §2; paper §4.1, App. D).
+paper_settings: {env: acrobot, algo: oscar}   # checked against env.name, algo.name
 episodes: 200
 algo:
   ball:

@@ -1,5 +1,6 @@
 # @package _global_
 # The paper's settings for oscar on mountaincar (DESIGN.md §2; paper §4.1, App. D).
+paper_settings: {env: mountaincar, algo: oscar}   # checked against env.name, algo.name
 episodes: 100
 algo:
   sindy:

@@ -49,6 +49,8 @@ __all__ = [
 ]
 
 Resample = Literal["step", "episode"]
+OnLimits = Literal["terminate", "truncate"]
+ON_LIMITS: tuple[OnLimits, ...] = ("terminate", "truncate")
 _PREDICTED = "_predicted_observation"
 _NONFINITE = "_nonfinite"
 
@@ -135,10 +137,13 @@ class OscarModelEnv(ModelBasedEnvBase):
             that continue) or ``"episode"`` (one model per imagined episode).
         acting_model: act on an independently sampled model ``m′`` (Algorithm 2, lines 21–25);
             ``False`` acts on the model that steps the state.
-        limits_terminate: leaving the physical limits ends the episode as *terminal*
-            (``terminated``, no bootstrap — the paper's "done"); ``False`` marks it
-            ``truncated`` instead. Non-finite states are always terminal, and replaced by the
-            previous state so that nothing non-finite leaves the env.
+        on_limits: what leaving the Table-1 limits does. ``"terminate"``: the step is
+            *terminal* (``terminated``, no bootstrap in the critic's target), as the authors'
+            code does; ``"truncate"``: it is ``truncated`` (the target bootstraps), as the
+            paper's Appendix D text says ("truncated, and the surrogate environment is
+            reset"). Either way the env resets that row. Non-finite states are always
+            terminal, and replaced by the previous state so that nothing non-finite leaves
+            the env.
         clamp_physics: apply the real simulator's own state clipping (``task.clamp``, e.g.
             MountainCar's left wall and speed limit) to each predicted state, before the
             limits are checked. Off by default: the paper ends imagined episodes at the
@@ -167,7 +172,7 @@ class OscarModelEnv(ModelBasedEnvBase):
         library: FeatureLibrary | None = None,
         resample: Resample = "step",
         acting_model: bool = True,
-        limits_terminate: bool = True,
+        on_limits: OnLimits = "terminate",
         clamp_physics: bool = False,
         device: torch.device | str = "cpu",
     ) -> None:
@@ -175,6 +180,8 @@ class OscarModelEnv(ModelBasedEnvBase):
             raise ValueError(f"batch_size (b) must be >= 1, got {batch_size}")
         if resample not in ("step", "episode"):
             raise ValueError(f"resample must be 'step' or 'episode', got {resample!r}")
+        if on_limits not in ON_LIMITS:
+            raise ValueError(f"on_limits must be one of {ON_LIMITS}, got {on_limits!r}")
         library = task.library if library is None else library
         n_states, n_actions = task.obs_dim, task.action_dim
         ball = sampler.ball
@@ -199,7 +206,7 @@ class OscarModelEnv(ModelBasedEnvBase):
             library,
             resample,
             bool(acting_model),
-            bool(limits_terminate),
+            on_limits,
             bool(clamp_physics),
         )
         super().__init__(world_model, device=device, batch_size=torch.Size([int(batch_size)]))
@@ -209,7 +216,7 @@ class OscarModelEnv(ModelBasedEnvBase):
         self.start_states = start_states
         self.resample: Resample = resample
         self.acting_model = bool(acting_model)
-        self.limits_terminate = bool(limits_terminate)
+        self.on_limits: OnLimits = on_limits
         self.clamp_physics = bool(clamp_physics)
         self._make_specs(task, library)
 
@@ -299,17 +306,17 @@ def _same(x: torch.Tensor) -> torch.Tensor:
 class _Termination(torch.nn.Module):
     """Goal, Table-1 limits and non-finite states → ``terminated``, ``truncated``, ``done``."""
 
-    def __init__(self, task: Task, limits_terminate: bool) -> None:
+    def __init__(self, task: Task, on_limits: OnLimits) -> None:
         super().__init__()
         self.task = task
-        self.limits_terminate = limits_terminate
+        self.on_limits = on_limits
 
     def forward(
         self, predicted: torch.Tensor, nonfinite: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         goal = self.task.terminated(predicted)
         outside = self.task.out_of_limits(predicted)
-        if self.limits_terminate:
+        if self.on_limits == "terminate":
             terminated, truncated = goal | outside | nonfinite, torch.zeros_like(goal)
         else:
             terminated = goal | nonfinite
@@ -323,7 +330,7 @@ def _make_world_model(
     library: FeatureLibrary,
     resample: Resample,
     acting_model: bool,
-    limits_terminate: bool,
+    on_limits: OnLimits,
     clamp_physics: bool,
 ) -> TensorDictSequential:
     """Model sampler → W φ(s, a) → renormalise → finite guard → reward → goal / limits."""
@@ -345,7 +352,7 @@ def _make_world_model(
         TensorDictModule(task.reward, ["observation", "action", _PREDICTED], ["reward"]),
         TensorDictModule(_guard_reward, ["reward", _NONFINITE], ["reward"]),
         TensorDictModule(
-            _Termination(task, limits_terminate),
+            _Termination(task, on_limits),
             [_PREDICTED, _NONFINITE],
             ["terminated", "truncated", "done"],
         ),

@@ -10,17 +10,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.tasks import TASK_NAMES
 
-__all__ = ["ALGO_NAMES", "CONF_DIR", "ConfigError", "compose", "validate"]
+__all__ = ["ALGO_NAMES", "CONF_DIR", "ConfigError", "compose", "model_kind", "validate"]
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 ALGO_NAMES = ("oscar", "sindy_sac", "sac")
 MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none"}
+ON_LIMITS = ("terminate", "truncate")
+
+
+def model_kind(cfg: DictConfig) -> str:
+    """The model an algorithm learns with, derived from ``algo.name``: ``"ensemble"`` (OSCAR:
+    models sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre) or ``"none"``."""
+    return MODEL_KINDS[cfg.algo.name]
 
 
 def _run_dir_or_default(resume, default):
@@ -76,26 +82,36 @@ def validate(cfg: DictConfig) -> None:
         _fail("env.name", cfg.env.name, f"allowed: {', '.join(TASK_NAMES)}")
     if cfg.algo.name not in ALGO_NAMES:
         _fail("algo.name", cfg.algo.name, f"allowed: {', '.join(ALGO_NAMES)}")
-    expected_model = MODEL_KINDS[cfg.algo.name]
-    if cfg.algo.model != expected_model:
-        _fail("algo.model", cfg.algo.model, f"algo {cfg.algo.name} uses {expected_model!r}")
-    if cfg.algo.model_in_state and cfg.algo.model == "none":
+    _check_paper_settings(cfg)
+    kind = model_kind(cfg)
+    if cfg.algo.model_in_state and kind == "none":
         _fail("algo.model_in_state", True, "needs a model (algo oscar or sindy_sac)")
     _positive_int(cfg, "episodes")
     _positive_int(cfg, "threads")
     _positive_int(cfg, "checkpoint_every")
     if cfg.env.max_steps is not None:
         _positive_int(cfg, "env.max_steps")
-    _positive_int(cfg, "algo.warmup_episodes", allow_zero=cfg.algo.model == "none")
+    _positive_int(cfg, "algo.warmup_episodes", allow_zero=kind == "none")
     _positive_int(cfg, "algo.eval_every")
     _positive_int(cfg, "algo.eval_episodes", allow_zero=True)
-    _positive_int(cfg, "algo.batch_size")
     _positive_int(cfg, "algo.real_buffer_size")
     _positive_int(cfg, "algo.updates_per_real_step", allow_zero=True)
-    if cfg.algo.model != "none":
+    if cfg.algo.updates_per_real_step and cfg.algo.model_in_state:
+        _fail(
+            "algo.updates_per_real_step",
+            cfg.algo.updates_per_real_step,
+            "must be 0 when algo.model_in_state=true: the real replay buffer holds no model W "
+            "for the networks' extended state (OSCAR trains on imagined batches only)",
+        )
+    if cfg.algo.updates_per_real_step or kind == "center":
+        _positive_int(cfg, "algo.batch_size")
+    if kind != "none":
         _positive_int(cfg, "algo.imagined_batch")
-        _positive_float(cfg, "algo.ball.scale", allow_zero=True)
         _positive_float(cfg, "algo.ball.ridge")
+        if kind == "ensemble":
+            _positive_float(cfg, "algo.ball.scale", allow_zero=True)
+        elif OmegaConf.select(cfg, "algo.ball.scale") is not None:
+            _fail("algo.ball.scale", cfg.algo.ball.scale, f"algo {cfg.algo.name} samples no models")
         fixed, per_step = cfg.algo.imagined_steps, cfg.algo.imagined_steps_per_real_step
         if (fixed is None) == (per_step is None):
             _fail(
@@ -110,7 +126,13 @@ def validate(cfg: DictConfig) -> None:
             _positive_float(cfg, "algo.imagined_steps_per_real_step")
         if cfg.algo.model_env.resample not in ("step", "episode"):
             _fail("algo.model_env.resample", cfg.algo.model_env.resample, "allowed: step, episode")
-    if cfg.algo.model == "center":
+        if cfg.algo.model_env.on_limits not in ON_LIMITS:
+            _fail(
+                "algo.model_env.on_limits",
+                cfg.algo.model_env.on_limits,
+                "allowed: terminate, truncate",
+            )
+    if kind == "center":
         _positive_int(cfg, "algo.imagined_buffer_size")
     for key in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init"):
         _positive_float(cfg, f"algo.sac.{key}")
@@ -121,12 +143,20 @@ def validate(cfg: DictConfig) -> None:
     stop = cfg.stop_at_return
     if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
         _fail("stop_at_return", stop, "must be null or a finite number")
-    if cfg.resume is not None and str(cfg.resume) != "auto":
-        path = Path(str(cfg.resume))
-        if not (path / "checkpoint" / "state.pt").is_file():
-            _fail(
-                "resume",
-                str(cfg.resume),
-                "must be a run directory holding checkpoint/state.pt (written every "
-                "checkpoint_every episodes and at the end of a run)",
+
+
+def _check_paper_settings(cfg: DictConfig) -> None:
+    """The paper settings (``conf/paper/<env>_<algo>.yaml``, chosen by the ``env`` and ``algo``
+    groups) must be those of ``env.name`` and ``algo.name``: overriding ``env.name=acrobot``
+    alone would train Acrobot with MountainCar's λ, batch and learning rates."""
+    loaded = OmegaConf.select(cfg, "paper_settings")
+    if loaded is None:
+        return  # composed without a paper file (a user's own config)
+    for group, name in (("env", cfg.env.name), ("algo", cfg.algo.name)):
+        chosen = loaded[group]
+        if chosen != name:
+            raise ConfigError(
+                f"{group}.name={name!r} contradicts {group}={chosen!r}: the {group} group chose "
+                f"{chosen!r} and loaded conf/paper/{loaded.env}_{loaded.algo}.yaml; choose the "
+                f"{group} with {group}={name} (not {group}.name={name})"
             )

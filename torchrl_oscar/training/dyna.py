@@ -16,7 +16,6 @@ Per real episode:
 from __future__ import annotations
 
 import contextlib
-import subprocess
 import time
 import warnings
 from collections import defaultdict
@@ -28,26 +27,27 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
+from torchrl.checkpoint import StopOnSignal
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
-from torchrl_oscar.tasks import get_task
-from torchrl_oscar.training.config import ConfigError, validate
+from torchrl_oscar.results import ResultsWriter, RunMetadata, git_commit, read_metadata
+from torchrl_oscar.tasks import Task, get_task
+from torchrl_oscar.training.checkpointing import (
+    RunCheckpoint,
+    check_same_run,
+    latest_checkpoint,
+    resume_requested,
+    run_config,
+)
+from torchrl_oscar.training.config import ConfigError, model_kind, validate
 from torchrl_oscar.training.factories import (
     REAL_KEYS,
     Components,
     make_collector,
     make_components,
-    make_logger,
 )
-from torchrl_oscar.training.records import (
-    ResultsWriter,
-    load_checkpoint,
-    recover_checkpoint,
-    rng_state,
-    save_checkpoint,
-    set_rng_state,
-)
+from torchrl_oscar.training.loggers import logger_state, make_logger
 
 __all__ = ["RunSummary", "run"]
 
@@ -62,6 +62,8 @@ class RunSummary:
     returns: list[float] = field(default_factory=list)
     first_losses: dict[str, float] = field(default_factory=dict)
     last_metrics: dict[str, float] = field(default_factory=dict)
+    #: the signal (``"SIGTERM"``, ``"SIGINT"``) that stopped the run early, if any
+    stopped_by: str | None = None
 
 
 class PhaseTimer:
@@ -83,48 +85,69 @@ class PhaseTimer:
 
 
 def run(cfg: DictConfig) -> RunSummary:
-    """Train the run a composed config describes (see :func:`torchrl_oscar.training.compose`)."""
+    """Train the run a composed config describes (see :func:`torchrl_oscar.training.compose`).
+
+    A SIGTERM or SIGINT (e.g. a Slurm pre-emption) lets the current episode finish, writes a
+    checkpoint and returns with :attr:`RunSummary.stopped_by` set; ``resume=<run_dir>``
+    continues the run from there.
+    """
     validate(cfg)
     run_dir = Path(str(cfg.run_dir))
-    resume = _resuming(cfg.resume, run_dir)
+    resume = resume_requested(cfg.resume, run_dir)
+    if resume:
+        check_same_run(run_dir / "config.yaml", cfg)
+        saved_state = RunCheckpoint.saved_run_state(run_dir)
+        if saved_state["episode"] >= cfg.episodes:  # a sweep rerun over finished jobs
+            print(
+                f"{run_dir}: all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
+            )
+            return RunSummary(run_dir=run_dir)
+    elif latest_checkpoint(run_dir) is not None:
+        raise ConfigError(
+            f"run_dir={str(run_dir)!r} already holds a run's checkpoint: continue it with "
+            f"resume={run_dir} (or resume=auto), or choose another run_dir"
+        )
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     task = get_task(cfg.env.name)
     c = make_components(cfg, task)
     algo = cfg.algo
-    model_based = algo.model != "none"
+    model_based = model_kind(cfg) != "none"
 
-    state = {"episode": 0, "env_steps": 0, "wall_s": 0.0}
-    saved = None
+    state: dict = {
+        "episode": 0,
+        "env_steps": 0,
+        "wall_s": 0.0,
+        "sindy_input_names": None,
+        "logger": {},
+    }
+    checkpoint = RunCheckpoint(run_dir, c, state, every=cfg.checkpoint_every)
+    resumed_after = None
     if resume:
-        _check_same_run(run_dir / "config.yaml", cfg)
-        saved = load_checkpoint(
-            run_dir / "checkpoint", {"real": c.real_buffer, "imagined": c.imagined_buffer}
-        )
-        _restore(c, saved)
-        state.update(saved["counters"])
-        if state["episode"] >= cfg.episodes:  # a sweep rerun over finished jobs: leave them be
-            print(f"{run_dir}: all {state['episode']} episodes done (episodes={cfg.episodes})")
-            return RunSummary(run_dir=run_dir)
+        checkpoint.restore(map_location=cfg.device)  # RNG states too; drawn again below
+        resumed_after = state["episode"]
+        if c.sindy is not None:
+            c.sindy.input_names = state["sindy_input_names"]
     run_dir.mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(
-        _without_hydra(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml")
+    OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
+    results = ResultsWriter(
+        run_dir,
+        _metadata(cfg, task, run_dir, resumed_after=resumed_after),
+        resume_after=resumed_after,
     )
-    metadata = _metadata(cfg)
-    results = ResultsWriter(run_dir / "results.csv", metadata, resume=resume)
-    if resume:
-        results.truncate_after(state["episode"])
-        results.note(f"resumed after episode {state['episode']}", f"commit {metadata['commit']}")
-    logger = make_logger(cfg, run_dir)
+    _keep_equations_up_to(run_dir, resumed_after)
+    logger = make_logger(
+        cfg, run_dir, resume_step=state["env_steps"] if resume else None, saved=state["logger"]
+    )
     if logger is not None and not resume:
-        logger.log_hparams(_without_hydra(cfg))
+        logger.log_hparams(run_config(cfg))
     collectors = {"random": make_collector(c.env, None), "policy": make_collector(c.env, c.policy)}
     iterators = {k: iter(v) for k, v in collectors.items()}
     summary = RunSummary(run_dir=run_dir)
     started = time.perf_counter() - state["wall_s"]
-    if saved is not None:  # last, so the continuation draws exactly what the original would
-        set_rng_state(saved["rng"])
+    if resume:  # last, so the continuation draws exactly what the original would
+        checkpoint.restore_rng()
 
     bar = tqdm(
         range(state["episode"], cfg.episodes),
@@ -133,87 +156,90 @@ def run(cfg: DictConfig) -> RunSummary:
         disable=not cfg.progress,
         desc=f"{task.name}/{algo.name}",
     )
-    for episode in bar:
-        timer = PhaseTimer()
-        metrics: dict[str, float] = {}
-        warmup = episode < algo.warmup_episodes
+    with StopOnSignal() as stop:
+        for episode in bar:
+            timer = PhaseTimer()
+            metrics: dict[str, float] = {}
+            warmup = episode < algo.warmup_episodes
 
-        # 1. one real episode (SAC also learns here, once per real step)
-        with timer("collect"):
-            kind = "random" if warmup else "policy"
-            c.env.set_seed(cfg.seed * 100_003 + episode)
-            collectors[kind].reset()
-            episode_data, sac_metrics = _collect_episode(iterators[kind], c, cfg, warmup)
-        metrics.update(sac_metrics)
-        episode_return = float(episode_data["next", "reward"].sum())
-        state["env_steps"] += episode_data.shape[0]
-        metrics.update({"train/return": episode_return, "train/length": episode_data.shape[0]})
+            # 1. one real episode (SAC also learns here, once per real step)
+            with timer("collect"):
+                kind = "random" if warmup else "policy"
+                c.env.set_seed(cfg.seed * 100_003 + episode)
+                collectors[kind].reset()
+                episode_data, sac_metrics = _collect_episode(iterators[kind], c, cfg, warmup)
+            metrics.update(sac_metrics)
+            episode_return = float(episode_data["next", "reward"].sum())
+            state["env_steps"] += episode_data.shape[0]
+            metrics.update({"train/return": episode_return, "train/length": episode_data.shape[0]})
 
-        if model_based:
-            # 2. the model on held-out data, the ball (Algorithm 2, lines 3–7 and 12–13)
-            with timer("model"):
-                obs, action, nxt = _transitions(episode_data)
-                if c.sindy.is_fitted:
-                    metrics.update(_one_step_error(c.sindy, obs, action, nxt))
-                    c.ball.update(_features(c, obs, action), c.sindy.predict(obs, action))
-                first_fit = not c.sindy.is_fitted and episode + 1 >= algo.warmup_episodes
-                if first_fit:
-                    all_obs, all_action, _ = _fit_on_all_real_data(c)
-                    c.ball.update(
-                        _features(c, all_obs, all_action), c.sindy.predict(all_obs, all_action)
-                    )
-                    _write_equations(run_dir, episode, c, logger, state["env_steps"])
-            # 3. imagination with SAC updates (lines 17–31)
-            if c.sindy.is_fitted:
-                with timer("imagine"):
-                    metrics.update(_imagine(c, cfg, _n_imagined(cfg, episode_data.shape[0])))
-                # 4. refit on all real data (line 32)
-                if not first_fit:
-                    with timer("refit"):
-                        _fit_on_all_real_data(c)
+            if model_based:
+                # 2. the model on held-out data, the ball (Algorithm 2, lines 3–7 and 12–13)
+                with timer("model"):
+                    obs, action, nxt = _transitions(episode_data)
+                    if c.sindy.is_fitted:
+                        metrics.update(_one_step_error(c.sindy, obs, action, nxt))
+                        c.ball.update(_features(c, obs, action), c.sindy.predict(obs, action))
+                    first_fit = not c.sindy.is_fitted and episode + 1 >= algo.warmup_episodes
+                    if first_fit:
+                        all_obs, all_action, _ = _fit_on_all_real_data(c)
+                        c.ball.update(
+                            _features(c, all_obs, all_action), c.sindy.predict(all_obs, all_action)
+                        )
                         _write_equations(run_dir, episode, c, logger, state["env_steps"])
-                metrics.update(_model_metrics(c))
+                # 3. imagination with SAC updates (lines 17–31)
+                if c.sindy.is_fitted:
+                    with timer("imagine"):
+                        metrics.update(_imagine(c, cfg, _n_imagined(cfg, episode_data.shape[0])))
+                    # 4. refit on all real data (line 32)
+                    if not first_fit:
+                        with timer("refit"):
+                            _fit_on_all_real_data(c)
+                            _write_equations(run_dir, episode, c, logger, state["env_steps"])
+                    metrics.update(_model_metrics(c))
 
-        # 5. evaluation, logging, results, checkpoint
-        eval_return = None
-        if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
-            with timer("eval"):
-                eval_return = _evaluate(c, cfg, episode)
-            metrics["eval/return"] = eval_return
-        state["episode"] = episode + 1
-        state["wall_s"] = time.perf_counter() - started
-        metrics.update(timer.metrics())
-        results.write(
-            {
-                "episode": episode + 1,
-                "env_steps": state["env_steps"],
-                "return": episode_return,
-                "length": episode_data.shape[0],
-                "wall_s": round(state["wall_s"], 3),
-                "eval_return": "" if eval_return is None else eval_return,
-            }
-        )
-        if logger is not None:
-            logger.log_metrics(metrics, step=state["env_steps"])
-        summary.returns.append(episode_return)
-        summary.last_metrics = metrics
-        if not summary.first_losses:
-            summary.first_losses = {k: v for k, v in metrics.items() if k.startswith("loss/")}
-        bar.set_postfix(ret=f"{episode_return:.1f}", steps=state["env_steps"])
-        best = max(episode_return, -np.inf if eval_return is None else eval_return)
-        solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
-        last = solved or state["episode"] == cfg.episodes
-        if state["episode"] % cfg.checkpoint_every == 0 or last:
+            # 5. evaluation, logging, results, checkpoint
+            eval_return = None
+            if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
+                with timer("eval"):
+                    eval_return = _evaluate(c, cfg, episode)
+                metrics["eval/return"] = eval_return
+            state["episode"] = episode + 1
+            state["wall_s"] = time.perf_counter() - started
+            metrics.update(timer.metrics())
+            results.write(
+                {
+                    "episode": episode + 1,
+                    "env_steps": state["env_steps"],
+                    "return": episode_return,
+                    "length": episode_data.shape[0],
+                    "wall_s": round(state["wall_s"], 3),
+                    "eval_return": "" if eval_return is None else eval_return,
+                }
+            )
+            if logger is not None:
+                logger.log_metrics(metrics, step=state["env_steps"])
+            summary.returns.append(episode_return)
+            summary.last_metrics = metrics
+            if not summary.first_losses:
+                summary.first_losses = {k: v for k, v in metrics.items() if k.startswith("loss/")}
+            bar.set_postfix(ret=f"{episode_return:.1f}", steps=state["env_steps"])
+            best = max(episode_return, -np.inf if eval_return is None else eval_return)
+            solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
+            last = solved or state["episode"] == cfg.episodes or stop.requested
+            if c.sindy is not None:
+                state["sindy_input_names"] = c.sindy.input_names
+            state["logger"] = logger_state(logger)
             with timer("checkpoint"):
-                _checkpoint(run_dir, c, state)
-        if solved:
-            break
+                checkpoint.save(state["episode"], force=last)
+            if solved or stop.requested:
+                summary.stopped_by = stop.signal_name
+                break
     bar.close()
     results.close()
     for collector in collectors.values():
         collector.shutdown()
     _close(logger)
-    _plot_returns(run_dir)
     return summary
 
 
@@ -323,6 +349,18 @@ def _model_metrics(c: Components) -> dict[str, float]:
     }
 
 
+def _keep_equations_up_to(run_dir: Path, episode: int | None) -> None:
+    """On resume, drop the ``equations.txt`` blocks written after the checkpoint (their
+    episodes are about to be redone); a fresh run starts the file empty."""
+    path = run_dir / "equations.txt"
+    if episode is None or not path.is_file():
+        path.unlink(missing_ok=True)
+        return
+    blocks = [b for b in path.read_text().split("\n\n") if b.strip()]
+    kept = [b for b in blocks if int(b.split(",", 1)[0].removeprefix("# episode ")) <= episode]
+    path.write_text("".join(b + "\n\n" for b in kept))
+
+
 def _write_equations(run_dir: Path, episode: int, c: Components, logger, env_steps: int) -> None:
     names = list(c.task.observation_names) + [f"a{i}" for i in range(c.task.action_dim)]
     c.sindy.input_names = names
@@ -330,133 +368,33 @@ def _write_equations(run_dir: Path, episode: int, c: Components, logger, env_ste
     with (run_dir / "equations.txt").open("a") as f:
         f.write(f"# episode {episode + 1}, env steps {env_steps}, fit {int(c.sindy.n_fits)}\n")
         f.write("\n".join(lines) + "\n\n")
-    experiment = getattr(logger, "experiment", None)
-    if logger is not None and type(logger).__name__ == "WandbLogger" and experiment is not None:
+    if logger is not None and type(logger).__name__ == "WandbLogger":
         import wandb
 
         table = wandb.Table(columns=["episode", "state", "equation"])
         for name, line in zip(c.task.observation_names, lines, strict=True):
             table.add_data(episode + 1, name, line)
-        experiment.log({"model/equations": table}, step=env_steps)
+        logger.log_metrics({"model/equations": table}, step=env_steps)
 
 
-def _checkpoint(run_dir: Path, c: Components, counters: dict) -> None:
-    state = {
-        "counters": dict(counters),
-        "learner": c.learner.state_dict(),
-        "rng": rng_state(),
-        "sindy": None if c.sindy is None else c.sindy.state_dict(),
-        "sindy_input_names": None if c.sindy is None else c.sindy.input_names,
-        "ball": None if c.ball is None else c.ball.state_dict(),
-        "sampler_generator": None if c.sampler is None else c.sampler.generator.get_state(),
-    }
-    save_checkpoint(
-        run_dir / "checkpoint", state, {"real": c.real_buffer, "imagined": c.imagined_buffer}
+def _metadata(
+    cfg: DictConfig, task: Task, run_dir: Path, *, resumed_after: int | None
+) -> RunMetadata:
+    """What ``run.json`` records; a resume appends ``{after_episode, commit}`` to the run's."""
+    commit = git_commit()
+    if resumed_after is not None and (run_dir / "run.json").is_file():
+        metadata = read_metadata(run_dir)
+        metadata.resumes.append({"after_episode": resumed_after, "commit": commit})
+        return metadata
+    samples_models = model_kind(cfg) == "ensemble"  # only then is λ part of what the run is
+    return RunMetadata(
+        env=task.name,
+        algo=cfg.algo.name,
+        seed=int(cfg.seed),
+        ball_scale=float(cfg.algo.ball.scale) if samples_models else None,
+        commit=commit,
+        solved_return=task.solved_return,
     )
-
-
-def _restore(c: Components, saved: dict) -> None:
-    c.learner.load_state_dict(saved["learner"])
-    if c.sindy is not None:
-        c.sindy.load_state_dict(saved["sindy"])
-        c.sindy.input_names = saved["sindy_input_names"]
-        c.ball.load_state_dict(saved["ball"])
-        c.sampler.generator.set_state(saved["sampler_generator"])
-
-
-def _without_hydra(cfg: DictConfig) -> DictConfig:
-    """The resolved run config without Hydra's own node (resolved on ``cfg`` itself, so
-    ``${now:}`` in ``run_dir`` keeps the value this run uses)."""
-    resolved = {}
-    for key in cfg:
-        if key == "hydra":
-            continue
-        node = cfg[key]
-        resolved[key] = (
-            OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
-        )
-    return OmegaConf.create(resolved)
-
-
-def _resuming(resume: str | None, run_dir: Path) -> bool:
-    """Whether to continue from ``run_dir/checkpoint`` (``validate`` checked a named one).
-
-    ``resume=auto`` continues only where a checkpoint exists: a sweep with fixed job folders
-    (``conf/experiment``) rerun with the same command picks up every job where it stopped.
-    """
-    if resume is None:
-        return False
-    recover_checkpoint(run_dir / "checkpoint")
-    if str(resume) == "auto":
-        found = (run_dir / "checkpoint" / "state.pt").is_file()
-        if not found and (run_dir / "results.csv").is_file():
-            warnings.warn(
-                f"resume=auto: {run_dir} has results.csv but no checkpoint; starting it afresh",
-                stacklevel=2,
-            )
-        return found
-    return True
-
-
-# What a resumed run may change: its length, where and how it reports, and its speed knobs.
-RESUMABLE_CHANGES = (
-    "episodes",
-    "resume",
-    "run_dir",
-    "progress",
-    "checkpoint_every",
-    "threads",
-    "device",
-    "logger",
-    "stop_at_return",
-)
-
-
-def _flatten(node: object, prefix: str = "") -> dict[str, object]:
-    if isinstance(node, dict):
-        out: dict[str, object] = {}
-        for key, value in node.items():
-            out.update(_flatten(value, f"{prefix}{key}."))
-        return out
-    return {prefix[:-1]: node}
-
-
-def _check_same_run(saved_config: Path, cfg: DictConfig) -> None:
-    """Refuse to continue a run under different settings (its results would mix two runs)."""
-    if not saved_config.is_file():
-        return  # a run from before config.yaml was written: nothing to compare
-    before = _flatten(OmegaConf.to_container(OmegaConf.load(saved_config)))
-    now = _flatten(OmegaConf.to_container(_without_hydra(cfg)))
-    changed = [
-        f"{key}: {before.get(key, '<absent>')!r} -> {now.get(key, '<absent>')!r}"
-        for key in sorted(set(before) | set(now))
-        if before.get(key) != now.get(key) and key.split(".")[0] not in RESUMABLE_CHANGES
-    ]
-    if changed:
-        raise ConfigError(
-            f"resume: {saved_config.parent} was trained with other settings ({'; '.join(changed)});"
-            f" a resumed run may change only {', '.join(RESUMABLE_CHANGES)}"
-        )
-
-
-def _metadata(cfg: DictConfig) -> dict[str, object]:
-    try:  # "-dirty": the run's code differs from the commit (uncommitted tracked changes)
-        commit = subprocess.run(
-            ["git", "describe", "--always", "--dirty", "--abbrev=7", "--exclude=*"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).parent,
-            check=False,
-        ).stdout.strip()
-    except OSError:
-        commit = ""
-    return {
-        "env": cfg.env.name,
-        "algo": cfg.algo.name,
-        "ball_scale": OmegaConf.select(cfg, "algo.ball.scale", default=""),
-        "seed": cfg.seed,
-        "commit": commit or "unknown",
-    }
 
 
 def _close(logger) -> None:
@@ -466,9 +404,3 @@ def _close(logger) -> None:
         if callable(getattr(experiment, method, None)):
             getattr(experiment, method)()
             return
-
-
-def _plot_returns(run_dir: Path) -> None:
-    from torchrl_oscar.plotting import plot_run
-
-    plot_run(run_dir / "results.csv", run_dir / "returns.png")

@@ -5,31 +5,27 @@ Dimensions always come from the environments' specs, never from YAML.
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
-from hydra.utils import get_class, instantiate
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
-from torchrl.record.loggers import Logger
 
 from torchrl_oscar.agents import SACLearner, with_in_keys
 from torchrl_oscar.envs import BallCenterTransform, OscarModelEnv, ReplayBufferStartStates, make_env
 from torchrl_oscar.library import FeatureLibrary
 from torchrl_oscar.modules import ConfidenceBall, ModelSampler, SINDyDynamics
 from torchrl_oscar.tasks import Task
-from torchrl_oscar.training.config import ConfigError
+from torchrl_oscar.training.config import ConfigError, model_kind
 
 __all__ = [
     "Components",
     "make_collector",
     "make_components",
-    "make_logger",
     "make_replay_buffer",
 ]
 
@@ -102,11 +98,13 @@ def make_components(cfg: DictConfig, task: Task) -> Components:
     )
     library = sindy = ball = sampler = model_env = imagined = None
     real_buffer = make_replay_buffer(algo.real_buffer_size)
-    if algo.model != "none":
+    kind = model_kind(cfg)
+    if kind != "none":
         library = make_library(cfg, task)
         sindy = instantiate(algo.sindy)(library=library, n_states=task.obs_dim, seed=cfg.seed)
         ball = ConfidenceBall(library.n_features, task.obs_dim, ridge=algo.ball.ridge)
-        sampler = instantiate(algo.sampler)(ball, scale=algo.ball.scale, seed=cfg.seed + 1)
+        scale = algo.ball.scale if kind == "ensemble" else 0.0  # SINDy-SAC: the centre only
+        sampler = instantiate(algo.sampler)(ball, scale=scale, seed=cfg.seed + 1)
         model_env = OscarModelEnv(
             task,
             sampler,
@@ -115,11 +113,11 @@ def make_components(cfg: DictConfig, task: Task) -> Components:
             library=library,
             resample=algo.model_env.resample,
             acting_model=algo.model_env.acting_model,
-            limits_terminate=algo.model_env.limits_terminate,
+            on_limits=algo.model_env.on_limits,
             clamp_physics=algo.model_env.clamp_physics,
             device=cfg.device,
         )
-        if algo.model == "center":
+        if kind == "center":
             imagined = make_replay_buffer(algo.imagined_buffer_size)
     if algo.model_in_state:
         env = env.append_transform(BallCenterTransform(ball))
@@ -155,15 +153,3 @@ def _check_networks_run(env: EnvBase, actor: ProbabilisticActor, critic: torch.n
     with torch.no_grad():
         td = env.fake_tensordict()
         critic(actor(td))
-
-
-def make_logger(cfg: DictConfig, run_dir: Path) -> Logger | None:
-    """Instantiate ``cfg.logger`` (a TorchRL logger) writing into ``run_dir``; ``None`` if off."""
-    if OmegaConf.select(cfg, "logger._target_") is None:
-        return None
-    factory = instantiate(cfg.logger)
-    params = inspect.signature(get_class(cfg.logger._target_).__init__).parameters
-    dir_key = "log_dir" if "log_dir" in params else "save_dir"
-    exp_name = f"{cfg.env.name}_{cfg.algo.name}_seed{cfg.seed}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    return factory(exp_name=exp_name, **{dir_key: str(run_dir)})

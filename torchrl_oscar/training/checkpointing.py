@@ -1,0 +1,210 @@
+"""Checkpoints and resume: what a run saves, where it is found again, and when it may continue.
+
+The machinery is TorchRL's (:mod:`torchrl.checkpoint`): a :class:`~torchrl.checkpoint.Checkpoint`
+of the run's components (SAC learner with its optimisers, SINDy, the ball, the sampler's
+generator, the replay buffers, the counters, :class:`~torchrl.checkpoint.GlobalRNGState`),
+saved by a :class:`~torchrl.checkpoint.RunCheckpointer` into ``<run_dir>/checkpoints/``. Each
+save is staged in a hidden folder and published with one rename, and the previous checkpoint is
+kept, so a kill at any moment leaves a whole checkpoint to resume from. On top of it, this module
+decides *whether* a run may continue: ``resume=<run_dir>`` needs a checkpoint there,
+``resume=auto`` continues only where one exists, and a resumed run may not change what the run
+is (:func:`check_same_run`).
+"""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState, RunCheckpointer
+
+from torchrl_oscar.training.config import ConfigError
+
+__all__ = [
+    "CHECKPOINT_DIR",
+    "RESUMABLE_CHANGES",
+    "RunCheckpoint",
+    "check_same_run",
+    "latest_checkpoint",
+    "resume_requested",
+]
+
+#: the rotation folder inside a run folder
+CHECKPOINT_DIR = "checkpoints"
+
+#: What a resumed run may change: its length, where and how it reports, and its speed knobs.
+RESUMABLE_CHANGES = (
+    "episodes",
+    "resume",
+    "run_dir",
+    "progress",
+    "checkpoint_every",
+    "threads",
+    "device",
+    "logger",
+    "stop_at_return",
+)
+
+
+class _GeneratorState:
+    """A ``torch.Generator`` as a checkpoint component (``state_dict`` / ``load_state_dict``)."""
+
+    def __init__(self, generator: torch.Generator) -> None:
+        self.generator = generator
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {"state": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        self.generator.set_state(state["state"].cpu())
+
+
+def _remove_unfinished_saves(directory: Path) -> None:
+    """Delete what a killed save left behind (TorchRL's hidden ``.checkpoint-*`` stage, backup
+    and delete folders); published checkpoints are never hidden."""
+    for debris in directory.glob(".checkpoint-*"):
+        shutil.rmtree(debris, ignore_errors=True)
+
+
+def latest_checkpoint(run_dir: Path | str) -> Path | None:
+    """The newest complete checkpoint of a run folder, or ``None``."""
+    return CheckpointRotation(Path(run_dir) / CHECKPOINT_DIR, keep_last=1).latest()
+
+
+class RunCheckpoint:
+    """The checkpoint of one run: registers its components and saves / restores them.
+
+    Args:
+        run_dir: the run folder (checkpoints go to ``run_dir/checkpoints``).
+        components: the run's objects (:class:`torchrl_oscar.training.factories.Components`).
+        run_state: a JSON-compatible dict (counters, the logger's run id, ...) restored in
+            place.
+        every: episodes between scheduled saves.
+        keep_last: complete checkpoints kept. One is enough: a save is published before the
+            older one is pruned, so a kill at any moment leaves a complete one.
+    """
+
+    def __init__(
+        self, run_dir: Path, components: Any, run_state: dict, *, every: int, keep_last: int = 1
+    ) -> None:
+        c = components
+        parts: dict[str, Any] = {"learner": c.learner, "run_state": run_state}
+        if c.sindy is not None:
+            parts.update(sindy=c.sindy, ball=c.ball, sampler=_GeneratorState(c.sampler.generator))
+        self._buffers = {"real_buffer": c.real_buffer, "imagined_buffer": c.imagined_buffer}
+        parts.update({k: v for k, v in self._buffers.items() if v is not None})
+        self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)
+        self.run_dir = Path(run_dir)
+        _remove_unfinished_saves(self.run_dir / CHECKPOINT_DIR)
+        latest = latest_checkpoint(self.run_dir)
+        self._runner = RunCheckpointer(
+            self.checkpoint,
+            directory=self.run_dir / CHECKPOINT_DIR,
+            interval=int(every),
+            keep_last=keep_last,
+            optional=tuple(self._buffers),  # an empty buffer is not saved
+            resume_path=latest,
+        )
+
+    def restore(self, *, map_location: Any = None) -> bool:
+        """Load the newest checkpoint into the components (the RNG states last); ``False``
+        when there is none."""
+        return self._runner.restore(map_location=map_location)
+
+    def restore_rng(self) -> None:
+        """Load the checkpoint's global RNG states again: called once everything is built, so
+        what building drew does not shift the continuation's random numbers."""
+        self.checkpoint.load(self._runner.resume_path, components={"rng"})
+
+    def save(self, episode: int, *, force: bool = False) -> Path | None:
+        """Save after ``episode`` when the period has passed (or ``force``, at the end)."""
+        self._runner.exclude = frozenset(
+            name for name, buffer in self._buffers.items() if buffer is not None and not len(buffer)
+        )
+        return self._runner.save(episode, force=force)
+
+    @staticmethod
+    def saved_run_state(run_dir: Path) -> dict:
+        """The counters of the newest checkpoint, read without building the run."""
+        path = latest_checkpoint(run_dir)
+        if path is None:
+            raise FileNotFoundError(f"no checkpoint in {Path(run_dir) / CHECKPOINT_DIR}")
+        return Checkpoint.read_component(path, "run_state")
+
+
+def resume_requested(resume: str | None, run_dir: Path) -> bool:
+    """Whether this run continues ``run_dir`` from its newest checkpoint.
+
+    ``resume=<run_dir>`` (then ``run_dir`` is that folder) must hold a checkpoint;
+    ``resume=auto`` continues only where one exists, so a sweep with fixed job folders
+    (``conf/experiment``) rerun with the same command picks up every job where it stopped.
+
+    Raises:
+        ConfigError: a named run folder holds no complete checkpoint.
+    """
+    if resume is None:
+        return False
+    found = latest_checkpoint(run_dir) is not None
+    if str(resume) == "auto":
+        if not found and (run_dir / "results.csv").is_file():
+            warnings.warn(
+                f"resume=auto: {run_dir} has results.csv but no checkpoint; starting it afresh",
+                stacklevel=2,
+            )
+        return found
+    if not found:
+        raise ConfigError(
+            f"resume={str(resume)!r} is invalid: it must be a run folder holding a complete "
+            f"checkpoint under {CHECKPOINT_DIR}/ (written every checkpoint_every episodes and "
+            "at the end of a run)"
+        )
+    return True
+
+
+def _flatten(node: object, prefix: str = "") -> dict[str, object]:
+    if isinstance(node, dict):
+        out: dict[str, object] = {}
+        for key, value in node.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def check_same_run(saved_config: Path, cfg: DictConfig) -> None:
+    """Refuse to continue a run under different settings (its results would mix two runs).
+
+    Raises:
+        ConfigError: names every changed key with its old and new value.
+    """
+    if not saved_config.is_file():
+        return  # a run from before config.yaml was written: nothing to compare
+    before = _flatten(OmegaConf.to_container(OmegaConf.load(saved_config)))
+    now = _flatten(OmegaConf.to_container(run_config(cfg)))
+    changed = [
+        f"{key}: {before.get(key, '<absent>')!r} -> {now.get(key, '<absent>')!r}"
+        for key in sorted(set(before) | set(now))
+        if before.get(key) != now.get(key) and key.split(".")[0] not in RESUMABLE_CHANGES
+    ]
+    if changed:
+        raise ConfigError(
+            f"resume: {saved_config.parent} was trained with other settings ({'; '.join(changed)});"
+            f" a resumed run may change only {', '.join(RESUMABLE_CHANGES)}"
+        )
+
+
+def run_config(cfg: DictConfig) -> DictConfig:
+    """The resolved run config without Hydra's own node (resolved on ``cfg`` itself, so
+    ``${now:}`` in ``run_dir`` keeps the value this run uses)."""
+    resolved = {}
+    for key in cfg:
+        if key == "hydra":
+            continue
+        node = cfg[key]
+        resolved[key] = (
+            OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+        )
+    return OmegaConf.create(resolved)

@@ -1,0 +1,125 @@
+"""Metric loggers (TorchRL's CSV, TensorBoard, W&B) that a resumed run continues without
+repeating a step.
+
+Metrics are logged against real env steps. A run resumed from the checkpoint taken at env step
+``n`` continues each backend at ``n``:
+
+- CSV: the rows past ``n`` (written after the checkpoint, before the crash) are cut;
+- TensorBoard: the new event file carries ``purge_step = n + 1``, so readers drop what the
+  crashed process logged past ``n`` (:class:`ResumableTensorboardLogger`);
+- W&B: the same run id, rewound to the W&B step of the checkpoint (``resume_from=
+  "<id>?_step=<k>"``); offline runs carry the rewind point and the server applies it at sync.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from pathlib import Path
+from typing import Any
+
+from hydra.utils import get_class, instantiate
+from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers import Logger
+from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+__all__ = ["ResumableTensorboardLogger", "logger_state", "make_logger"]
+
+
+class ResumableTensorboardLogger(TensorboardLogger):
+    """TorchRL's :class:`~torchrl.record.loggers.tensorboard.TensorboardLogger` with
+    ``SummaryWriter``'s ``purge_step``: events at steps ``>= purge_step`` written by an earlier
+    process are discarded by TensorBoard's readers.
+
+    Args:
+        exp_name: the experiment name (the folder below ``log_dir``).
+        log_dir: where the event files go.
+        purge_step: the first step this process logs again (``None``: a fresh run).
+    """
+
+    def __init__(
+        self, exp_name: str, log_dir: str = "tb_logs", purge_step: int | None = None
+    ) -> None:
+        self.purge_step = purge_step
+        super().__init__(exp_name=exp_name, log_dir=log_dir)
+
+    def _create_experiment(self):
+        from torch.utils.tensorboard import SummaryWriter
+
+        return SummaryWriter(
+            log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=self.purge_step
+        )
+
+    def log_hparams(self, cfg: DictConfig | dict) -> None:
+        """The config as TensorBoard hparams: dotted keys, and ``None`` or lists as text
+        (``add_hparams`` takes scalars and strings only)."""
+        if OmegaConf.is_config(cfg):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+        flat = {
+            key: value if isinstance(value, bool | int | float | str) else str(value)
+            for key, value in _flatten(cfg).items()
+        }
+        self.experiment.add_hparams(flat, metric_dict={}, run_name=".")
+
+
+def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(node, dict):
+        out: dict[str, Any] = {}
+        for key, value in node.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def _is(logger_target: str, name: str) -> bool:
+    return logger_target.rsplit(".", 1)[-1] == name
+
+
+def make_logger(
+    cfg: DictConfig, run_dir: Path, *, resume_step: int | None = None, saved: dict | None = None
+) -> Logger | None:
+    """Instantiate ``cfg.logger`` (a TorchRL logger) writing into ``run_dir``; ``None`` if off.
+
+    Args:
+        cfg: the run config (``logger._target_`` names the class).
+        run_dir: the run folder.
+        resume_step: the env step of the checkpoint being resumed (``None``: a fresh run).
+        saved: what :func:`logger_state` returned when that checkpoint was written.
+    """
+    target = OmegaConf.select(cfg, "logger._target_")
+    if target is None:
+        return None
+    factory = instantiate(cfg.logger)
+    params = inspect.signature(get_class(target).__init__).parameters
+    dir_key = "log_dir" if "log_dir" in params else "save_dir"
+    exp_name = f"{cfg.env.name}_{cfg.algo.name}_seed{cfg.seed}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    extra: dict[str, Any] = {}
+    if resume_step is not None:
+        if _is(target, "CSVLogger"):
+            _cut_csv_scalars(run_dir / exp_name / "scalars", resume_step)
+        elif "purge_step" in params:
+            extra["purge_step"] = resume_step + 1
+        elif _is(target, "WandbLogger") and saved and saved.get("wandb_id"):
+            extra.update(
+                resume=None, resume_from=f"{saved['wandb_id']}?_step={saved['wandb_step']}"
+            )
+    return factory(exp_name=exp_name, **{dir_key: str(run_dir)}, **extra)
+
+
+def logger_state(logger: Logger | None) -> dict[str, Any]:
+    """What a resumed run needs to continue ``logger``'s run: the W&B run id and its last step."""
+    experiment = getattr(logger, "experiment", None)
+    if logger is None or not _is(type(logger).__name__, "WandbLogger"):
+        return {}
+    return {"wandb_id": experiment.id, "wandb_step": max(int(experiment.step) - 1, 0)}
+
+
+def _cut_csv_scalars(scalars_dir: Path, last_step: int) -> None:
+    """Drop the rows logged past ``last_step`` from every ``<metric>.csv`` (``step,value``)."""
+    for path in scalars_dir.rglob("*.csv"):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if int(float(line.split(",", 1)[0])) <= last_step]
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(kept))
+        os.replace(tmp, path)
