@@ -1,4 +1,4 @@
-"""Confidence sets: β formulas as written, Lemma 3.1 inclusion, Monte Carlo coverage."""
+"""Confidence sets: β(δ) and β′(δ) cover W* at rate ≥ 1 − δ, Lemma 3.1 inclusion, Monte Carlo."""
 
 from __future__ import annotations
 
@@ -13,17 +13,98 @@ from torchrl_oscar.theory.confidence import (
     beta_misspecified,
     oful_radius_sq,
 )
-from torchrl_oscar.theory.seqsew import SeqSEW, excess_loss, optimal_tau, seqsew_regret_bound
+from torchrl_oscar.theory.noise import GaussianNoise
+from torchrl_oscar.theory.seqsew import (
+    OnlineRidge,
+    SeqSEW,
+    excess_loss,
+    optimal_tau,
+    seqsew_regret_bound,
+)
+
+DELTA = 0.1
+REPS = 200
 
 
-def test_beta_as_written() -> None:
-    rho = 7.0
-    expected = 1 + 2 * rho + 32 * math.log((math.sqrt(8) + math.sqrt(1 + rho)) / 0.05)
-    assert beta(0.05, rho) == pytest.approx(expected)
-    assert beta_misspecified(0.05, rho, 100, 0.1) == pytest.approx(
-        expected + 100 * 0.01 * math.log(1 / 0.05)
-    )
-    assert beta_misspecified(0.05, rho, 100, 0.0) == pytest.approx(expected)
+def _coverage_floor(delta: float, reps: int) -> float:
+    """The smallest empirical coverage a true rate of ``1 - δ`` explains (3 binomial sd)."""
+    return 1.0 - delta - 3.0 * math.sqrt(delta * (1.0 - delta) / reps)
+
+
+def _sparse_stream(
+    rng: np.random.Generator, dim: int, sparsity: int, horizon: int, xi_inf: float = 0.0
+) -> tuple[np.ndarray, ...]:
+    """``y_t = x_tᵀθ* + ξ(x_t) + η_t`` with ``η ~ N(0, 1)`` (1-sub-Gaussian, a bounded-variation
+    density) and ``|ξ| ≤ ξ∞``; online ridge predicts each ``y_t`` before it sees it.
+
+    ``ξ(x) = ξ∞ sign(x_0)`` is no linear function of the features but correlates with ``x_0``,
+    so the learner's predictions drift away from ``x θ*`` (what misspecification does).
+    """
+    theta = np.zeros(dim)
+    active = rng.choice(dim, sparsity, replace=False)
+    theta[active] = rng.choice([-1.0, 1.0], sparsity) * rng.uniform(0.7, 1.0, sparsity)
+    x = rng.uniform(-1.0, 1.0, (horizon, dim))
+    y = x @ theta + xi_inf * np.sign(x[:, 0]) + GaussianNoise(1.0).sample(rng, (horizon,))
+    learner = OnlineRidge(dim)
+    pred = np.empty(horizon)
+    for t in range(horizon):
+        pred[t] = learner.predict(x[t])
+        learner.update(x[t], y[t])
+    return theta, x, y, pred
+
+
+def test_beta_covers_the_true_model_at_rate_one_minus_delta() -> None:
+    """Theorem 3.2 as a property: over independent streams, ``Σ_{s≤t}(ŷ_s − x_sᵀθ*)² ≤ β_t(δ)``
+    for every ``t`` and ``θ*`` lies in the Lemma 3.1 ellipsoid of radius ``β + ‖θ*‖²`` in at
+    least a ``1 − δ`` fraction of them; the set is not vacuous (it excludes ``θ*`` moved by 2
+    along an inactive coordinate).
+
+    ``ρ`` is the learner's running excess loss ``ρ_t(θ*)`` (clipped at 0) rather than a
+    worst-case bound: the proof (Lattimore & Szepesvári, Thm 23.4) only uses
+    ``ρ_t(θ*) ≤ ρ``, so the realised value gives the tightest radius the theorem allows.
+    """
+    dim, sparsity, horizon = 6, 2, 300
+    covered = inside = excluded = 0
+    for rep in range(REPS):
+        rng = np.random.default_rng(rep)
+        theta, x, y, pred = _sparse_stream(rng, dim, sparsity, horizon)
+        sq_err = np.cumsum((pred - x @ theta) ** 2)
+        rho = np.maximum(excess_loss(y, pred, x, theta), 0.0)
+        covered += all(q <= beta(DELTA, r) for q, r in zip(sq_err, rho, strict=True))
+        cset = EllipsoidSet(dim, 1)
+        for t in range(horizon):
+            cset.update(x[t], pred[t : t + 1])
+        radius = beta(DELTA, rho[-1]) + float(theta @ theta)
+        inside += bool(cset.ellipsoid_distance_sq(theta[None])[0] <= radius)
+        moved = theta.copy()
+        moved[np.flatnonzero(theta == 0)[0]] += 2.0
+        excluded += bool(cset.ellipsoid_distance_sq(moved[None])[0] > radius)
+    floor = _coverage_floor(DELTA, REPS)
+    assert covered / REPS >= floor, covered
+    assert inside / REPS >= floor, inside
+    assert excluded / REPS >= 0.95, excluded
+
+
+def test_beta_prime_covers_the_true_model_under_misspecification() -> None:
+    """Theorem 3.7 as a property: with ``|ξ| ≤ ξ∞`` the inflated radius ``β′(δ)`` keeps
+    ``Σ_{s≤t}(ŷ_s − x_sᵀθ*)² ≤ β′`` for every ``t ≤ K`` in at least a ``1 − δ`` fraction of the
+    streams, where ``β(δ)`` alone (the misspecification ignored) fails in most of them.
+    ``ρ`` is the running excess loss as above."""
+    dim, sparsity, horizon, xi_inf, reps = 6, 2, 1000, 0.5, 100
+    covered = covered_plain = 0
+    for rep in range(reps):
+        rng = np.random.default_rng(10_000 + rep)
+        theta, x, y, pred = _sparse_stream(rng, dim, sparsity, horizon, xi_inf)
+        sq_err = np.cumsum((pred - x @ theta) ** 2)
+        rho = np.maximum(excess_loss(y, pred, x, theta), 0.0)
+        covered += all(
+            q <= beta_misspecified(DELTA, r, horizon, xi_inf)
+            for q, r in zip(sq_err, rho, strict=True)
+        )
+        covered_plain += all(q <= beta(DELTA, r) for q, r in zip(sq_err, rho, strict=True))
+    assert covered / reps >= _coverage_floor(DELTA, reps), covered
+    assert covered_plain / reps <= 0.5, covered_plain  # the stream needs β′'s extra term
+    assert beta_misspecified(DELTA, 3.0, horizon, 0.0) == beta(DELTA, 3.0)
 
 
 @pytest.mark.parametrize("bad", [0.0, -0.1, 1.0, 1.5, float("nan")])

@@ -84,13 +84,10 @@ class ModelSampler(TensorDictModuleBase):
         u = torch.rand(n, dtype=torch.float64, device=device, generator=self.generator)
         return self.scale * u
 
-    def writing_to(self, out_key: NestedKey) -> ModelSampler:
-        """A sampler writing to ``out_key`` that shares this one's ball, λ, mode and generator."""
-        twin = ModelSampler(
-            self.ball, self.scale, mode=self.mode, out_key=out_key, dtype=self.dtype
-        )
-        twin.generator = self.generator
-        return twin
+    def writing_to(self, out_key: NestedKey) -> TensorDictModuleBase:
+        """A module writing this sampler's draws to ``out_key``: it calls *this* sampler's
+        :meth:`sample` (a subclass's too), so ball, λ, mode and generator are shared."""
+        return _SampleInto(self, out_key)
 
     def reseed(self, seed: int) -> None:
         """Re-seed the generator (shared with the samplers made by :meth:`writing_to`)."""
@@ -119,11 +116,28 @@ class ModelSampler(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write one fresh model per element of the tensordict's batch under ``out_key``."""
-        batch = tensordict.batch_size
-        n = max(1, batch.numel())
-        weights = self.sample(n).reshape(*batch, self.ball.n_states, self.ball.n_features)
-        tensordict.set(self.out_keys[0], weights.to(tensordict.device or weights.device))
-        return tensordict
+        return _write_models(self, tensordict, self.out_keys[0])
 
     def extra_repr(self) -> str:
         return f"scale={self.scale}, mode={self.mode!r}"
+
+
+def _write_models(sampler: ModelSampler, tensordict: TensorDictBase, key: NestedKey):
+    batch = tensordict.batch_size
+    n = max(1, batch.numel())
+    weights = sampler.sample(n).reshape(*batch, sampler.ball.n_states, sampler.ball.n_features)
+    tensordict.set(key, weights.to(tensordict.device or weights.device))
+    return tensordict
+
+
+class _SampleInto(TensorDictModuleBase):
+    """A :class:`ModelSampler`'s draws written to another key (see ``writing_to``)."""
+
+    def __init__(self, sampler: ModelSampler, out_key: NestedKey) -> None:
+        super().__init__()
+        self.sampler = sampler
+        self.in_keys = []
+        self.out_keys = [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return _write_models(self.sampler, tensordict, self.out_keys[0])

@@ -1,0 +1,301 @@
+"""How the loop's pieces are connected: each test would fail if one wire were cut or crossed.
+
+Real components at tiny sizes (``training_utils.tiny``), built by the factories the loop uses
+or captured from a real :func:`torchrl_oscar.training.run`; nothing of ours is mocked.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra.utils import instantiate
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from training_utils import tiny
+
+import torchrl_oscar.training.dyna as dyna
+from torchrl_oscar import get_task
+from torchrl_oscar.training import compose, run
+from torchrl_oscar.training.factories import REAL_KEYS, Components, make_components
+
+
+def _overrides(algo: str, env: str, run_dir: Path, *extra: str) -> list[str]:
+    """``tiny(...)`` with the logger off."""
+    return tiny(algo, env, run_dir, "logger=none", *extra)
+
+
+def _build(run_dir: Path, algo: str = "oscar", *extra: str, env: str = "mountaincar"):
+    """The config and the components :func:`run` would build for it."""
+    cfg = compose(_overrides(algo, env, run_dir, *extra))
+    torch.manual_seed(cfg.seed)
+    return cfg, make_components(cfg, get_task(cfg.env.name))
+
+
+def _warm_up(c: Components) -> None:
+    """One random real episode in the buffer, SINDy fitted and the ball fed with its
+    predictions: the state after the loop's first fit."""
+    data = c.env.rollout(c.env.max_steps, break_when_any_done=True)
+    c.real_buffer.extend(data.select(*REAL_KEYS))
+    obs, action, nxt = data["observation"], data["action"], data["next", "observation"]
+    c.sindy.fit(obs, action, nxt)
+    c.ball.update(c.library(torch.cat([obs, action], -1).double()), c.sindy.predict(obs, action))
+
+
+def _imagine(c: Components, td=None, steps: int = 1):
+    """Imagined transitions as the loop makes them (reset, act on ``W_acting``, step)."""
+    td = c.model_env.reset() if td is None else td
+    transitions = []
+    for _ in range(steps):
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            td = c.policy(td)
+        transition, td = c.model_env.step_and_maybe_reset(td)
+        transitions.append(transition)
+    return transitions
+
+
+def _capture_components(monkeypatch) -> list[dict]:
+    """Record the components :func:`run` builds and their parameters before any training
+    (a pass-through wrapper around the real factory)."""
+    built: list[dict] = []
+    factory = dyna.make_components
+
+    def recording_factory(cfg, task):
+        c = factory(cfg, task)
+        built.append({"components": c, "initial": _parameters(c)})
+        return c
+
+    monkeypatch.setattr(dyna, "make_components", recording_factory)
+    return built
+
+
+def _parameters(c: Components) -> dict[str, torch.Tensor]:
+    """Copies of what SAC trains: actor, both critics, their targets and log α."""
+    loss = c.learner.loss
+    out = {f"actor.{k}": v for k, v in loss.actor_network_params.flatten_keys().items()}
+    out |= {f"critic.{k}": v for k, v in loss.qvalue_network_params.flatten_keys().items()}
+    out |= {f"target.{k}": v for k, v in loss.target_qvalue_network_params.flatten_keys().items()}
+    out["log_alpha"] = loss.log_alpha
+    return {k: v.detach().clone() for k, v in out.items()}
+
+
+def _result_rows(run_dir: Path) -> list[dict[str, str]]:
+    lines = [
+        line
+        for line in (run_dir / "results.csv").read_text().splitlines()
+        if line and not line.startswith("#")
+    ]
+    return list(csv.DictReader(lines))
+
+
+# ------------------------------------------------------------------ actor / policy
+def test_the_acting_policy_is_the_trained_actor(tmp_path) -> None:
+    """The policy (reads ``W_acting``) holds the very tensors SAC optimises (the actor, which
+    reads ``W``): same storage, and after an SAC update both give the same new outputs."""
+    _, c = _build(tmp_path)
+    policy, actor = dict(c.policy.named_parameters()), dict(c.actor.named_parameters())
+    trained = c.learner.loss.actor_network_params.flatten_keys()
+    assert policy and policy.keys() == actor.keys() == set(trained.keys())
+    for name, p in actor.items():
+        assert p.data_ptr() == policy[name].data_ptr() == trained[name].data_ptr(), name
+
+    _warm_up(c)
+    state = c.model_env.reset()
+    probe = TensorDict(
+        {"observation": state["observation"], "W": state["W"], "W_acting": state["W"].clone()},
+        batch_size=state.batch_size,
+    )
+
+    def outputs(module) -> tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            out = module(probe.clone())
+        return out["loc"], out["scale"]
+
+    before = outputs(c.policy)
+    assert all(torch.equal(a, b) for a, b in zip(outputs(c.actor), before, strict=True))
+    c.learner.update(_imagine(c)[0])
+    after = outputs(c.policy)
+    assert all(torch.equal(a, b) for a, b in zip(outputs(c.actor), after, strict=True))
+    assert not torch.equal(after[0], before[0])  # the update moved the policy itself
+
+
+# -------------------------------------------------------------- ball → real env
+def test_the_real_envs_show_the_current_ball_centre(tmp_path) -> None:
+    """``BallCenterTransform`` in the real and the evaluation env writes the ball's *current*
+    ``Ŵ`` under ``W`` and ``W_acting`` at reset and at every step."""
+    _, c = _build(tmp_path)
+    for env in (c.env, c.eval_env):
+        td = env.reset()
+        assert torch.equal(td["W"], torch.zeros(c.ball.n_states, c.ball.n_features))
+    gen = torch.Generator().manual_seed(0)
+
+    def feed() -> torch.Tensor:
+        phi = torch.randn(40, c.ball.n_features, generator=gen, dtype=torch.float64)
+        c.ball.update(phi, torch.randn(40, c.ball.n_states, generator=gen, dtype=torch.float64))
+        centre = c.ball.center.to(torch.float32)
+        assert centre.abs().min() > 0
+        return centre
+
+    for env in (c.env, c.eval_env):
+        centre = feed()
+        td = env.reset()
+        assert torch.equal(td["W"], centre) and torch.equal(td["W_acting"], centre)
+        centre = feed()  # the ball changes mid-episode: the next step shows it
+        td = env.rand_step(td)
+        assert torch.equal(td["next", "W"], centre) and torch.equal(td["next", "W_acting"], centre)
+
+
+# -------------------------------------------------------------- SINDy → ball
+def test_the_ball_is_fed_the_models_predictions_not_the_observed_next_states(
+    tmp_path, monkeypatch
+) -> None:
+    """Algorithm 2, lines 3–7 and 12–13: after two episodes, ``Λ = Σ φφᵀ`` and
+    ``P = Σ ŝ' φᵀ`` over every real transition, where ``ŝ'`` is the prediction of the model
+    fitted after episode 1 (the warm-up data at the first fit, episode 2 before the refit) —
+    neither the observed ``s'`` nor the refitted model's prediction."""
+    built = _capture_components(monkeypatch)
+    cfg = compose(_overrides("oscar", "mountaincar", tmp_path, "episodes=2"))
+    run(cfg)
+    c = built[0]["components"]
+    data = c.real_buffer[:]
+    obs, action, nxt = data["observation"], data["action"], data["next", "observation"]
+    n_first = int(data["next", "done"].reshape(-1).nonzero()[0]) + 1  # episode 1's length
+    assert 0 < n_first < len(data)
+
+    first_fit = instantiate(cfg.algo.sindy)(library=c.library, n_states=c.task.obs_dim, seed=0)
+    first_fit.fit(obs[:n_first], action[:n_first], nxt[:n_first])
+    phi = c.library(torch.cat([obs, action], -1).double())
+
+    def cross(targets: torch.Tensor) -> torch.Tensor:
+        return targets.double().mT @ phi
+
+    expected = cross(first_fit.predict(obs, action))
+    assert int(c.ball.count) == len(data)
+    torch.testing.assert_close(c.ball.gram, phi.mT @ phi, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(c.ball.cross, expected, rtol=1e-9, atol=1e-10)
+    scale = float(expected.abs().max())
+    assert float((c.ball.cross - cross(nxt)).abs().max()) > 1e-6 * scale  # not s'
+    assert float((c.ball.cross - cross(c.sindy.predict(obs, action))).abs().max()) > 1e-6 * scale
+
+
+# ------------------------------------------------------------------ SAC targets
+@pytest.mark.parametrize("tau", [None, 0.25])
+def test_target_critics_move_by_polyak_averaging_with_the_configured_tau(tmp_path, tau) -> None:
+    """After each ``learner.update``: target ← (1 − τ)·target + τ·online (updated) critics."""
+    extra = [] if tau is None else [f"algo.sac.tau={tau}"]
+    cfg, c = _build(tmp_path, "oscar", *extra)
+    tau = float(cfg.algo.sac.tau)
+    loss = c.learner.loss
+
+    def flat(params) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in params.flatten_keys().items()}
+
+    online, target = flat(loss.qvalue_network_params), flat(loss.target_qvalue_network_params)
+    assert online.keys() == target.keys()
+    assert all(torch.equal(online[k], target[k]) for k in online)  # targets start as copies
+    _warm_up(c)
+    transitions = _imagine(c, steps=3)
+    for transition in transitions:
+        before = flat(loss.target_qvalue_network_params)
+        c.learner.update(transition)
+        online, target = flat(loss.qvalue_network_params), flat(loss.target_qvalue_network_params)
+        for k in online:
+            expected = (1 - tau) * before[k] + tau * online[k]
+            torch.testing.assert_close(target[k], expected, rtol=1e-6, atol=1e-7)
+        # the step is far above the tolerance, so τ = 0 or τ = 1 would fail above
+        assert max(float((online[k] - before[k]).abs().max()) for k in online) * tau > 1e-6
+        assert max(float((online[k] - target[k]).abs().max()) for k in online) > 1e-6
+
+
+# ------------------------------------------------------------------ results file
+def test_results_rows_hold_what_the_readme_documents(tmp_path, monkeypatch) -> None:
+    """``results.csv``: the README's columns in its order, one row per real episode;
+    ``env_steps`` accumulates ``length``, ``return`` is the sum of the episode's rewards in
+    the real replay buffer, ``eval_return`` is filled on evaluation episodes only (MountainCar
+    pays ``-0.1 a²`` per step: a 60-step episode returns at least -6) and ``wall_s`` never
+    decreases."""
+    built = _capture_components(monkeypatch)
+    overrides = _overrides("sac", "mountaincar", tmp_path, "episodes=3", "algo.eval_every=2")
+    summary = run(compose(overrides))
+    lines = (tmp_path / "results.csv").read_text().splitlines()
+    header = next(csv.reader(line for line in lines if not line.startswith("#")))
+    assert header == ["episode", "env_steps", "return", "length", "wall_s", "eval_return"]
+    rows = _result_rows(tmp_path)
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+    lengths = [int(r["length"]) for r in rows]
+    assert all(0 < n <= 60 for n in lengths)
+    assert [int(r["env_steps"]) for r in rows] == list(itertools.accumulate(lengths))
+    returns = [float(r["return"]) for r in rows]
+    assert returns == pytest.approx(summary.returns)
+    rewards = built[0]["components"].real_buffer[:]["next", "reward"].reshape(-1)
+    assert len(rewards) == sum(lengths)
+    stored = [float(r.sum()) for r in rewards.split(lengths)]
+    assert returns == pytest.approx(stored, rel=1e-5, abs=1e-6)
+    assert [r["eval_return"] != "" for r in rows] == [False, True, False]
+    assert -6.0 <= float(rows[1]["eval_return"]) <= 0.0
+    walls = [float(r["wall_s"]) for r in rows]
+    assert walls == sorted(walls) and walls[0] > 0
+
+
+# ------------------------------------------------------------------ stop_at_return
+def test_stop_at_return_stops_after_the_first_episode_that_reaches_it(tmp_path) -> None:
+    """A bar every episode clears: one episode, results and checkpoint end there (resuming
+    without the bar continues at episode 2)."""
+    overrides = _overrides("sac", "mountaincar", tmp_path, "episodes=3")
+    summary = run(compose([*overrides, "stop_at_return=-1e9"]))
+    assert len(summary.returns) == 1
+    assert [int(r["episode"]) for r in _result_rows(tmp_path)] == [1]
+    resumed = run(compose([*overrides, f"resume={tmp_path}"]))
+    assert len(resumed.returns) == 2  # the checkpoint held episode 1
+    assert [int(r["episode"]) for r in _result_rows(tmp_path)] == [1, 2, 3]
+
+
+def test_a_bar_no_episode_reaches_runs_every_episode(tmp_path) -> None:
+    summary = run(
+        compose(_overrides("sac", "mountaincar", tmp_path, "episodes=3", "stop_at_return=1e9"))
+    )
+    assert len(summary.returns) == 3
+    assert [int(r["episode"]) for r in _result_rows(tmp_path)] == [1, 2, 3]
+
+
+# ------------------------------------------------------------------ SAC trained
+@pytest.mark.parametrize("algo", ["oscar", "sindy_sac", "sac"])
+def test_a_smoke_run_really_trains_sac(algo, tmp_path, monkeypatch) -> None:
+    """Every actor, critic and target tensor and log α moved during a tiny run, the number of
+    SAC updates is the loop's (OSCAR: ``N_m`` per episode from the first fit on; SAC: one per
+    real step after the warm-up), and every reported loss is finite."""
+    built = _capture_components(monkeypatch)
+    cfg = compose(_overrides(algo, "mountaincar", tmp_path, "episodes=2"))
+    summary = run(cfg)
+    c, initial = built[0]["components"], built[0]["initial"]
+    final = _parameters(c)
+    assert final.keys() == initial.keys()
+    unmoved = [k for k in initial if torch.equal(initial[k], final[k])]
+    assert not unmoved, unmoved
+    lengths = [int(r["length"]) for r in _result_rows(tmp_path)]
+    if algo == "oscar":
+        assert c.learner.updates == cfg.episodes * cfg.algo.imagined_steps
+    elif algo == "sac":
+        assert c.learner.updates == sum(lengths[cfg.algo.warmup_episodes :])
+    else:
+        assert c.learner.updates > 0
+    losses = {**summary.first_losses, **summary.last_metrics}
+    losses = {k: v for k, v in losses.items() if k.startswith("loss/")}
+    assert {"loss/actor", "loss/qvalue", "loss/alpha"} <= losses.keys()
+    assert all(math.isfinite(v) for v in losses.values()), losses
+
+
+# ------------------------------------------------------------------ user sampler
+def test_a_user_sampler_draws_every_imagined_model(tmp_path) -> None:
+    """``algo.sampler._target_`` swaps the sampler for every model imagination uses: with a
+    sampler that only returns the centre, every ``W`` and ``W_acting`` is ``Ŵ``."""
+    _, c = _build(tmp_path, "oscar", "algo.sampler._target_=custom_components.CenterOnlySampler")
+    _warm_up(c)
+    centre = c.ball.center.to(torch.float32)
+    for transition in _imagine(c, steps=2):
+        for key in ("W", "W_acting", ("next", "W"), ("next", "W_acting")):
+            assert torch.equal(transition[key], centre.expand_as(transition[key])), key
