@@ -49,14 +49,14 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from torchrl_oscar.results import METADATA_FILE, RESULTS_FILE, RunMetadata, read_run
+from torchrl_oscar.seeding import numpy_global_seed
 
 __all__ = [
     "ALGO_LABELS",
@@ -333,25 +333,13 @@ class Interval:
 _EMPTY = Interval(math.nan, math.nan, math.nan)
 
 
-@contextmanager
-def _seeded(seed: int) -> Iterator[None]:
-    """NumPy's global RNG seeded with ``seed`` (rliable's bootstrap draws from it), and put
-    back as it was afterwards."""
-    state = np.random.get_state()
-    np.random.seed(seed)
-    try:
-        yield
-    finally:
-        np.random.set_state(state)
-
-
 def _bootstrap(
     scores: np.ndarray | list[np.ndarray], func: Callable, reps: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """``rliable.library.get_interval_estimates`` of ``func`` on one entry: (point, [low, high])."""
     from rliable import library
 
-    with _seeded(seed):
+    with numpy_global_seed(seed):
         points, intervals = library.get_interval_estimates(
             {"x": scores},
             func,

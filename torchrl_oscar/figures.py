@@ -157,6 +157,41 @@ def _seeds(label: str, runs: Sequence[RunResults]) -> str:
     return f"{label}, {len(runs)} seed{'s' if len(runs) > 1 else ''}"
 
 
+def _draw_centre_and_spread(
+    ax,
+    column: str,
+    episodes,
+    centre,
+    low,
+    high,
+    *,
+    color: str,
+    label: str,
+    legend: str,
+    spread: str,
+) -> None:
+    """A group's curve: its centre as a line with ``[low, high]`` as a band (training
+    returns, every episode) or as error bars (evaluations, sparse). The artists carry ``gid``
+    ``label`` and ``"<label>: <spread>"``, so tests can read the drawn data back."""
+    if column == "return":
+        ax.plot(episodes, centre, color=color, marker="o", ms=3, label=legend, gid=label)
+        ax.fill_between(episodes, low, high, color=color, alpha=0.2, gid=f"{label}: {spread}")
+        return
+    bars = ax.errorbar(
+        episodes,
+        centre,
+        # a percentile CI holds its point but for rounding: no negative bar
+        yerr=np.clip([centre - low, high - centre], 0, None),
+        color=color,
+        marker="s",
+        ms=4,
+        capsize=4,
+        label=legend,
+    )
+    bars.lines[0].set_gid(label)
+    bars.lines[2][0].set_gid(f"{label}: {spread}")
+
+
 def draw_learning_curves(
     groups: dict[str, Sequence[RunResults]],
     *,
@@ -190,33 +225,18 @@ def draw_learning_curves(
                     marker=marker,
                     gid=f"{label}: seed {run.seed}",
                 )
-            if column == "return":
-                ax.plot(
-                    curve.episodes,
-                    curve.mean,
-                    color=color,
-                    marker="o",
-                    ms=3,
-                    label=_seeds(label, runs),
-                    gid=label,
-                )
-                low, high = curve.mean - curve.std, curve.mean + curve.std
-                ax.fill_between(
-                    curve.episodes, low, high, color=color, alpha=0.2, gid=f"{label}: ±1 std"
-                )
-            else:
-                bars = ax.errorbar(
-                    curve.episodes,
-                    curve.mean,
-                    yerr=curve.std,
-                    color=color,
-                    marker="s",
-                    ms=4,
-                    capsize=4,
-                    label=_seeds(label, runs),
-                )
-                bars.lines[0].set_gid(label)
-                bars.lines[2][0].set_gid(f"{label}: ±1 std")
+            _draw_centre_and_spread(
+                ax,
+                column,
+                curve.episodes,
+                curve.mean,
+                curve.mean - curve.std,
+                curve.mean + curve.std,
+                color=color,
+                label=label,
+                legend=_seeds(label, runs),
+                spread="±1 std",
+            )
     return _finish(fig, panels, solved_return)
 
 
@@ -254,38 +274,18 @@ def draw_iqm_curves(
             if curve.episodes.size == 0:
                 continue
             color = f"C{i}"
-            if column == "return":
-                ax.plot(
-                    curve.episodes,
-                    curve.iqm,
-                    color=color,
-                    marker="o",
-                    ms=3,
-                    label=_seeds(label, runs),
-                    gid=label,
-                )
-                ax.fill_between(
-                    curve.episodes,
-                    curve.low,
-                    curve.high,
-                    color=color,
-                    alpha=0.2,
-                    gid=f"{label}: 95% CI",
-                )
-            else:
-                bars = ax.errorbar(
-                    curve.episodes,
-                    curve.iqm,
-                    # a percentile CI holds its point but for rounding: no negative bar
-                    yerr=np.clip([curve.iqm - curve.low, curve.high - curve.iqm], 0, None),
-                    color=color,
-                    marker="s",
-                    ms=4,
-                    capsize=4,
-                    label=_seeds(label, runs),
-                )
-                bars.lines[0].set_gid(label)
-                bars.lines[2][0].set_gid(f"{label}: 95% CI")
+            _draw_centre_and_spread(
+                ax,
+                column,
+                curve.episodes,
+                curve.iqm,
+                curve.low,
+                curve.high,
+                color=color,
+                label=label,
+                legend=_seeds(label, runs),
+                spread="95% CI",
+            )
     return _finish(fig, panels, solved_return)
 
 

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -16,6 +15,7 @@ from tensordict.utils import NestedKey
 
 from torchrl_oscar.library import FeatureLibrary
 from torchrl_oscar.modules import gram as _gram
+from torchrl_oscar.seeding import numpy_global_seed
 
 __all__ = ["SINDyDynamics", "check_transitions", "predict_next"]
 
@@ -96,17 +96,6 @@ def predict_next(
 def _chain(digest: bytes, rows: np.ndarray) -> bytes:
     """One link of the fingerprint of the rows held by the online statistics."""
     return hashlib.blake2b(digest + np.ascontiguousarray(rows).tobytes(), digest_size=32).digest()
-
-
-@contextlib.contextmanager
-def _numpy_global_seed(seed: int) -> Iterator[None]:
-    """pysindy's bagging draws from numpy's global RNG: seed it locally and restore it."""
-    state = np.random.get_state()
-    np.random.seed(seed)
-    try:
-        yield
-    finally:
-        np.random.set_state(state)
 
 
 class SINDyDynamics(TensorDictModuleBase):
@@ -391,7 +380,7 @@ class SINDyDynamics(TensorDictModuleBase):
         )
         model = ps.DiscreteSINDy(optimizer=optimizer, feature_library=self.library.to_pysindy())
         seed = np.random.SeedSequence([self.seed, int(self.n_fits)]).generate_state(1)[0]
-        with _numpy_global_seed(int(seed)), warnings.catch_warnings():
+        with numpy_global_seed(int(seed)), warnings.catch_warnings():
             warnings.filterwarnings("ignore", module="pysindy")
             warnings.filterwarnings("ignore", message=".*[Ii]ll-conditioned.*")
             model.fit(s, t=1, x_next=s_next, u=a)

@@ -22,7 +22,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState, RunCheckpointer
 
-from torchrl_oscar.training.config import ConfigError
+from torchrl_oscar.training.config import ConfigError, flatten_config
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -165,15 +165,6 @@ def resume_requested(resume: str | None, run_dir: Path) -> bool:
     return True
 
 
-def _flatten(node: object, prefix: str = "") -> dict[str, object]:
-    if isinstance(node, dict):
-        out: dict[str, object] = {}
-        for key, value in node.items():
-            out.update(_flatten(value, f"{prefix}{key}."))
-        return out
-    return {prefix[:-1]: node}
-
-
 def check_same_run(saved_config: Path, cfg: DictConfig) -> None:
     """Refuse to continue a run under different settings (its results would mix two runs).
 
@@ -182,8 +173,8 @@ def check_same_run(saved_config: Path, cfg: DictConfig) -> None:
     """
     if not saved_config.is_file():
         return  # a run from before config.yaml was written: nothing to compare
-    before = _flatten(OmegaConf.to_container(OmegaConf.load(saved_config)))
-    now = _flatten(OmegaConf.to_container(run_config(cfg)))
+    before = flatten_config(OmegaConf.to_container(OmegaConf.load(saved_config)))
+    now = flatten_config(OmegaConf.to_container(run_config(cfg)))
     changed = [
         f"{key}: {before.get(key, '<absent>')!r} -> {now.get(key, '<absent>')!r}"
         for key in sorted(set(before) | set(now))

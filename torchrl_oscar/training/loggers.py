@@ -23,6 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import Logger
 from torchrl.record.loggers.tensorboard import TensorboardLogger
 
+from torchrl_oscar.training.config import flatten_config
+
 __all__ = ["ResumableTensorboardLogger", "logger_state", "make_logger"]
 
 
@@ -57,18 +59,9 @@ class ResumableTensorboardLogger(TensorboardLogger):
             cfg = OmegaConf.to_container(cfg, resolve=True)
         flat = {
             key: value if isinstance(value, bool | int | float | str) else str(value)
-            for key, value in _flatten(cfg).items()
+            for key, value in flatten_config(cfg).items()
         }
         self.experiment.add_hparams(flat, metric_dict={}, run_name=".")
-
-
-def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(node, dict):
-        out: dict[str, Any] = {}
-        for key, value in node.items():
-            out.update(_flatten(value, f"{prefix}{key}."))
-        return out
-    return {prefix[:-1]: node}
 
 
 def _is(logger_target: str, name: str) -> bool:
