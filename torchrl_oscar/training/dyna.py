@@ -125,7 +125,9 @@ def run(cfg: DictConfig) -> RunSummary:
     checkpoint = RunCheckpoint(run_dir, c, state, every=cfg.checkpoint_every)
     resumed_after = None
     if resume:
-        checkpoint.restore(map_location=cfg.device)  # RNG states too; drawn again below
+        # tensors load onto the devices they were saved from and are copied into the live
+        # objects (a resume may change `device`); the RNG states are drawn again below
+        checkpoint.restore()
         resumed_after = state["episode"]
         if c.sindy is not None:
             c.sindy.input_names = state["sindy_input_names"]
