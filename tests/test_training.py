@@ -97,13 +97,16 @@ def _csv_scalars(run_dir: Path, exp_name: str) -> dict[str, list[str]]:
         ("sac", "mountaincar"),
         ("oscar", "acrobot"),
         ("oscar", "swingup"),
+        ("oscar", "acrobot:noise"),
     ],
 )
 def test_resume_continues_exactly_like_an_uninterrupted_run(algo, env, tmp_path) -> None:
-    straight = run(compose(tiny(algo, env, tmp_path / "straight", "episodes=4")))
-    run(compose(tiny(algo, env, tmp_path / "split", "episodes=2")))
+    env, _, noisy = env.partition(":")
+    extra = ["env.noise.family=student_t", "env.noise.scale=0.5"] if noisy else []
+    straight = run(compose(tiny(algo, env, tmp_path / "straight", "episodes=4", *extra)))
+    run(compose(tiny(algo, env, tmp_path / "split", "episodes=2", *extra)))
     split = tmp_path / "split"
-    resumed = run(compose(tiny(algo, env, split, "episodes=4", f"resume={split}")))
+    resumed = run(compose(tiny(algo, env, split, "episodes=4", f"resume={split}", *extra)))
     assert resumed.returns == straight.returns[2:]
     assert resumed.last_metrics["loss/qvalue"] == straight.last_metrics["loss/qvalue"]
     assert resumed.last_metrics["loss/actor"] == straight.last_metrics["loss/actor"]

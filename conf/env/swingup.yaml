@@ -1,3 +1,7 @@
 # dm_control cartpole/swingup; state (x, cos, sin, x_dot, theta_dot); 41 terms.
 name: swingup
 max_steps: 1000
+noise:                     # transition noise s' = f(s, a) + η (torchrl_oscar/envs/noise.py)
+  family: none             # none | gaussian | uniform | laplace | student_t | mixture (unit variance)
+  scale: 0.0               # std of η per state dim, in units of its typical one-step change
+  seed: ${seed}            # seed of the noise generator (the eval env uses seed + 10000)

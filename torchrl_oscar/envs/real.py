@@ -10,25 +10,39 @@ termination (the goal) sets ``terminated``.
   ``[cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2]``; 500 steps.
 - ``"swingup"``: dm_control ``cartpole/swingup``; observation ``[x, cos θ, sin θ, ẋ, θ̇]``
   (dm_control's ``position`` then ``velocity``, cast to float32); 1000 steps. No GL needed.
+
+``noise=`` adds transition noise ``s' = f(s, a) + η`` to the simulator's physical state (see
+:mod:`torchrl_oscar.envs.noise`); without it (or with family ``"none"``) the env is built exactly
+as before, bit for bit.
 """
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 
+import gymnasium as gym
 import torch
 from torchrl.envs import (
     CatTensors,
     Compose,
     DMControlEnv,
+    DMControlWrapper,
     DoubleToFloat,
     EnvBase,
     GymEnv,
+    GymWrapper,
     StepCounter,
     TransformedEnv,
 )
 
 from torchrl_oscar.envs.acrobot_continuous import ENV_ID as ACROBOT_ENV_ID
+from torchrl_oscar.envs.noise import (
+    NoiseConfig,
+    NoisyTransitions,
+    TransitionNoise,
+    make_noisy_cartpole,
+)
 from torchrl_oscar.tasks import TASK_NAMES, get_task
 
 __all__ = ["ENV_NAMES", "make_env"]
@@ -50,6 +64,7 @@ def make_env(
     *,
     max_steps: int | None = None,
     device: torch.device | str = "cpu",
+    noise: NoiseConfig | Mapping | None = None,
 ) -> TransformedEnv:
     """Build the real environment of task ``name`` as a TorchRL env.
 
@@ -60,6 +75,10 @@ def make_env(
         max_steps: episode length cap (default: the paper's, ``get_task(name)
             .hyperparameters.max_episode_steps``); also exposed as ``env.max_steps``.
         device: device of the returned tensors.
+        noise: transition noise: ``None`` (none), a :class:`~torchrl_oscar.envs.noise.
+            NoiseConfig` or a mapping with ``family``, ``scale`` and ``seed`` (``cfg.env.noise``).
+            Its ``seed`` seeds the noise generator (``None``: this ``seed``); the generator is
+            exposed as ``env.transition_noise`` (``None`` without noise).
 
     Returns:
         A :class:`~torchrl.envs.TransformedEnv` with keys ``"observation"`` (float32),
@@ -67,7 +86,7 @@ def make_env(
         ``"terminated"``, ``"truncated"`` and ``"step_count"``.
 
     Raises:
-        ValueError: for an unknown ``name`` or a bad ``max_steps``.
+        ValueError: for an unknown ``name``, a bad ``max_steps`` or a bad ``noise``.
 
     Examples:
         >>> env = make_env("mountaincar", seed=0, max_steps=10)
@@ -78,12 +97,16 @@ def make_env(
         raise ValueError(f"Unknown environment {name!r}; expected one of {ENV_NAMES}.")
     task = get_task(name)
     steps = _check_max_steps(max_steps, task.hyperparameters.max_episode_steps)
+    config = NoiseConfig.parse(noise)
+    draws = TransitionNoise.for_task(name, config, seed) if config.active else None
     base: EnvBase
-    if name == "mountaincar":
-        base = GymEnv("MountainCarContinuous-v0", max_episode_steps=steps, device=device)
-        transform = Compose(StepCounter(max_steps=steps))
-    elif name == "acrobot":
-        base = GymEnv(ACROBOT_ENV_ID, max_episode_steps=steps, device=device)
+    if name in ("mountaincar", "acrobot"):
+        env_id = "MountainCarContinuous-v0" if name == "mountaincar" else ACROBOT_ENV_ID
+        if draws is None:
+            base = GymEnv(env_id, max_episode_steps=steps, device=device)
+        else:
+            noisy = NoisyTransitions(gym.make(env_id, max_episode_steps=steps), name, draws)
+            base = GymWrapper(noisy, device=device)
         transform = Compose(StepCounter(max_steps=steps))
     else:  # swingup
         # The StepCounter is the only time limit; dm_control's own is switched off.
@@ -91,7 +114,10 @@ def make_env(
             # With MUJOCO_GL unset, dm_control's import probes GLFW and warns when no X display
             # exists; state-only use never renders.
             warnings.filterwarnings("ignore", message=r".*DISPLAY environment variable is missing")
-            base = DMControlEnv("cartpole", "swingup", time_limit=float("inf"), device=device)
+            if draws is None:
+                base = DMControlEnv("cartpole", "swingup", time_limit=float("inf"), device=device)
+            else:
+                base = DMControlWrapper(make_noisy_cartpole(draws), device=device)
         transform = Compose(
             DoubleToFloat(),
             # dm_control: position = [x, cos θ, sin θ], velocity = [ẋ, θ̇].
@@ -100,6 +126,7 @@ def make_env(
         )
     env = TransformedEnv(base, transform)
     env.max_steps = steps
+    env.transition_noise = draws
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -2,7 +2,8 @@
 
 The machinery is TorchRL's (:mod:`torchrl.checkpoint`): a :class:`~torchrl.checkpoint.Checkpoint`
 of the run's components (SAC learner with its optimisers, SINDy, the ball, the sampler's
-generator, the replay buffers, the counters, :class:`~torchrl.checkpoint.GlobalRNGState`),
+generator, the real envs' transition-noise generators, the replay buffers, the counters,
+:class:`~torchrl.checkpoint.GlobalRNGState`),
 saved by a :class:`~torchrl.checkpoint.RunCheckpointer` into ``<run_dir>/checkpoints/``. Each
 save is staged in a hidden folder and published with one rename, and the previous checkpoint is
 kept, so a kill at any moment leaves a whole checkpoint to resume from. On top of it, this module
@@ -95,6 +96,9 @@ class RunCheckpoint:
         parts: dict[str, Any] = {"learner": c.learner, "run_state": run_state}
         if c.sindy is not None:
             parts.update(sindy=c.sindy, ball=c.ball, sampler=_GeneratorState(c.sampler.generator))
+        for name, env in (("env_noise", c.env), ("eval_env_noise", c.eval_env)):
+            if getattr(env, "transition_noise", None) is not None:
+                parts[name] = env.transition_noise
         self._buffers = {"real_buffer": c.real_buffer, "imagined_buffer": c.imagined_buffer}
         parts.update({k: v for k, v in self._buffers.items() if v is not None})
         self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)

@@ -101,6 +101,7 @@ def validate(cfg: DictConfig) -> None:
     kind = model_kind(cfg)
     if cfg.algo.model_in_state and kind == "none":
         _fail("algo.model_in_state", True, "needs a model (algo oscar or sindy_sac)")
+    _check_noise(cfg)
     _positive_int(cfg, "episodes")
     _positive_int(cfg, "threads")
     _positive_int(cfg, "checkpoint_every")
@@ -158,6 +159,24 @@ def validate(cfg: DictConfig) -> None:
     stop = cfg.stop_at_return
     if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
         _fail("stop_at_return", stop, "must be null or a finite number")
+
+
+def _check_noise(cfg: DictConfig) -> None:
+    """``env.noise``: a known family, a finite scale >= 0 (0 with ``none``), an int seed."""
+    if OmegaConf.select(cfg, "env.noise") is None:
+        return  # a user's own env config without transition noise
+    from torchrl_oscar.envs.noise import NOISE_FAMILIES
+
+    family = OmegaConf.select(cfg, "env.noise.family")
+    if family not in NOISE_FAMILIES:
+        _fail("env.noise.family", family, f"allowed: {', '.join(NOISE_FAMILIES)}")
+    _positive_float(cfg, "env.noise.scale", allow_zero=True)
+    scale = OmegaConf.select(cfg, "env.noise.scale")
+    if family == "none" and scale != 0:
+        _fail("env.noise.scale", scale, "must be 0 with env.noise.family=none (choose a family)")
+    seed = OmegaConf.select(cfg, "env.noise.seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        _fail("env.noise.seed", seed, "must be an integer or null")
 
 
 def _check_paper_settings(cfg: DictConfig) -> None:

@@ -92,9 +92,17 @@ def make_library(cfg: DictConfig, task: Task) -> FeatureLibrary:
 def make_components(cfg: DictConfig, task: Task) -> Components:
     """Build envs, the model stack (for model-based algos), networks, SAC and buffers."""
     algo = cfg.algo
-    env = make_env(task.name, seed=cfg.seed, max_steps=cfg.env.max_steps, device=cfg.device)
+    noise = OmegaConf.select(cfg, "env.noise")  # transition noise; the eval env's seed + 10000
+    eval_noise = noise and {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
+    env = make_env(
+        task.name, seed=cfg.seed, max_steps=cfg.env.max_steps, device=cfg.device, noise=noise
+    )
     eval_env = make_env(
-        task.name, seed=cfg.seed + 10_000, max_steps=cfg.env.max_steps, device=cfg.device
+        task.name,
+        seed=cfg.seed + 10_000,
+        max_steps=cfg.env.max_steps,
+        device=cfg.device,
+        noise=eval_noise,
     )
     library = sindy = ball = sampler = model_env = imagined = None
     real_buffer = make_replay_buffer(algo.real_buffer_size)
