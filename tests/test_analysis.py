@@ -42,7 +42,12 @@ from torchrl_oscar.figures import (
     plot_run,
 )
 from torchrl_oscar.plot import main as plot_main
-from torchrl_oscar.results import ResultsWriter, RunMetadata
+from torchrl_oscar.results import (
+    ResultsWriter,
+    RunMetadata,
+    read_metadata,
+    upgrade_legacy_results,
+)
 
 REPS = 500  # bootstrap resamples in these tests (the CLI default is 10 000)
 
@@ -519,3 +524,24 @@ def test_oscar_plot_writes_both_figures_the_tables_and_the_commits(tmp_path, cap
     assert f"wrote {out / 'mountaincar_iqm.png'}" in printed
     plot_main([str(sweep), "--out", str(out), "--table", str(table_md), "--reps", str(REPS)])
     assert table_md.read_text() == table  # the fixed bootstrap seed: the same table again
+
+
+def test_upgrading_a_legacy_results_file_keeps_its_rows_metadata_and_resumes(tmp_path) -> None:
+    """The format before run.json: ``# key: value`` lines above the header, and a
+    ``# resumed after episode n: commit c`` line among the rows at every resume."""
+    rows = "episode,env_steps,return,length,wall_s,eval_return\n1,500,-500.0,500,9.1,\n"
+    later = "2,1000,-480.0,480,18.6,-470.0\n"
+    (tmp_path / "results.csv").write_text(
+        "# env: acrobot\n# algo: oscar\n# ball_scale: 1.0\n# seed: 4\n# commit: abc1234\n"
+        + rows
+        + "# resumed after episode 1: commit def5678\n"
+        + later
+    )
+    assert upgrade_legacy_results(tmp_path, solved_return=-100.0)
+    assert (tmp_path / "results.csv").read_text() == rows + later
+    meta = read_metadata(tmp_path)
+    assert (meta.env, meta.algo, meta.seed, meta.ball_scale) == ("acrobot", "oscar", 4, 1.0)
+    assert meta.solved_return == -100.0
+    assert meta.resumes == [{"after_episode": 1, "commit": "def5678"}]
+    assert meta.commits == ["abc1234", "def5678"]
+    assert not upgrade_legacy_results(tmp_path)  # already converted

@@ -226,8 +226,8 @@ class ResultsWriter:
 def upgrade_legacy_results(run_dir: Path | str, solved_return: float | None = None) -> bool:
     """Convert a ``results.csv`` written before ``run.json`` existed (``# key: value`` lines
     above and among the rows) into the plain CSV + ``run.json`` pair; ``False`` if it was not
-    in the old format. ``# resumed after episode n`` / ``# commit c`` pairs become
-    ``resumes``; ``solved_return`` (not in the old files) goes into ``run.json``."""
+    in the old format. The ``# resumed after episode n: commit c`` lines among the rows
+    become ``resumes``; ``solved_return`` (not in the old files) goes into ``run.json``."""
     run_dir = Path(run_dir)
     path = run_dir / RESULTS_FILE
     if not _is_legacy(path):
@@ -238,10 +238,9 @@ def upgrade_legacy_results(run_dir: Path | str, solved_return: float | None = No
     for line in path.read_text().splitlines():
         if line.startswith("# ") and ":" in line:
             key, value = (s.strip() for s in line[2:].split(":", 1))
-            if body and key == "resumed after episode":
-                resumes.append({"after_episode": int(value), "commit": "unknown"})
-            elif body and key == "commit" and resumes:
-                resumes[-1]["commit"] = value
+            if key.startswith("resumed after episode "):
+                episode = int(key.removeprefix("resumed after episode "))
+                resumes.append({"after_episode": episode, "commit": value.removeprefix("commit ")})
             else:
                 header[key] = value
         elif line:
