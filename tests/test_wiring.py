@@ -182,6 +182,58 @@ def test_the_ball_is_fed_the_models_predictions_not_the_observed_next_states(
     assert float((c.ball.cross - cross(c.sindy.predict(obs, action))).abs().max()) > 1e-6 * scale
 
 
+def test_the_model_metrics_measure_the_model_on_the_episode_it_was_not_fitted_on(
+    tmp_path, monkeypatch
+) -> None:
+    """``model/one_step_mse`` of episode 2 is the mean squared error of the model fitted
+    after episode 1 on episode 2's transitions; the ratio divides by "next = current"."""
+    built = _capture_components(monkeypatch)
+    cfg = compose(_overrides("oscar", "mountaincar", tmp_path, "episodes=2"))
+    summary = run(cfg)
+    c = built[0]["components"]
+    data = c.real_buffer[:]
+    obs, action = data["observation"].double(), data["action"].double()
+    nxt = data["next", "observation"].double()
+    n_first = int(data["next", "done"].reshape(-1).nonzero()[0]) + 1
+    first_fit = instantiate(cfg.algo.sindy)(library=c.library, n_states=c.task.obs_dim, seed=0)
+    first_fit.fit(obs[:n_first], action[:n_first], nxt[:n_first])
+    later = slice(n_first, None)
+    error = first_fit.predict(obs[later], action[later]) - nxt[later]
+    mse = float(error.pow(2).mean())
+    persistence = float((obs[later] - nxt[later]).pow(2).mean())
+    metrics = summary.last_metrics
+    assert metrics["model/one_step_mse"] == pytest.approx(mse, rel=1e-9)
+    assert metrics["model/persistence_mse"] == pytest.approx(persistence, rel=1e-9)
+    assert metrics["model/one_step_error_ratio"] == pytest.approx(mse / persistence, rel=1e-9)
+
+
+def test_a_crash_while_writing_a_results_row_loses_no_row_on_resume(tmp_path, monkeypatch) -> None:
+    """The row is written before the checkpoint: a crash between the two leaves a checkpoint
+    that the rows reach, so the resumed run has every episode once, as an uninterrupted one."""
+    from torchrl_oscar.results import ResultsWriter
+
+    straight = run(compose(_overrides("oscar", "mountaincar", tmp_path / "straight", "episodes=3")))
+    calls = {"n": 0}
+    write = ResultsWriter.write
+
+    def crash_on_second_row(self, row):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("simulated crash while writing a row")
+        return write(self, row)
+
+    overrides = _overrides("oscar", "mountaincar", tmp_path / "split", "episodes=3")
+    monkeypatch.setattr(ResultsWriter, "write", crash_on_second_row)
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run(compose([*overrides, "checkpoint_every=1"]))
+    monkeypatch.setattr(ResultsWriter, "write", write)
+    resumed = run(compose([*overrides, "checkpoint_every=1", f"resume={tmp_path / 'split'}"]))
+    rows = _result_rows(tmp_path / "split")
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+    assert [float(r["return"]) for r in rows] == pytest.approx(straight.returns)
+    assert resumed.returns == straight.returns[1:]
+
+
 # ------------------------------------------------------------------ SAC targets
 @pytest.mark.parametrize("tau", [None, 0.25])
 def test_target_critics_move_by_polyak_averaging_with_the_configured_tau(tmp_path, tau) -> None:
