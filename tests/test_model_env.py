@@ -234,3 +234,38 @@ def test_cos_sin_limits_never_fire_after_renormalisation(name) -> None:
     states[:, others] = states[:, others].clamp(low[others] * 0.99, high[others] * 0.99)
     assert task.out_of_limits(states).all()  # far off the circle: outside the 1.1 box
     assert not task.out_of_limits(task.renormalize(states)).any()
+
+
+@pytest.mark.parametrize("on_limits", ["terminate", "truncate"])
+def test_reaching_the_goal_is_terminal_with_the_goal_reward(on_limits) -> None:
+    """MountainCar with the model ``x' = x + v, v' = v``: from x = 0.44, v = 0.05 the car
+    passes the goal (x ≥ 0.45) in one step: terminated (never truncated), +100 minus the action
+    cost, whatever ``on_limits`` does with the Table-1 limits."""
+    task = get_task("mountaincar")
+    library = task.library
+    names = library.feature_names
+    w = torch.zeros(2, library.n_features, dtype=torch.float64)
+    w[0, names.index("x0")] = w[0, names.index("x1")] = 1.0
+    w[1, names.index("x1")] = 1.0
+    generator = torch.Generator().manual_seed(0)
+    inputs = torch.rand(4000, 3, generator=generator, dtype=torch.float64) * 2 - 1
+    phi = library(inputs)
+    ball = ConfidenceBall(library.n_features, 2, ridge=1e-9)
+    ball.update(phi, phi @ w.mT)  # the centre is w
+    start = torch.tensor([[0.44, 0.05], [-0.5, 0.0]])
+    env = OscarModelEnv(
+        task,
+        ModelSampler(ball, scale=0.0, seed=0),
+        TensorStartStates(start),
+        batch_size=2,
+        acting_model=False,
+        on_limits=on_limits,
+    )
+    td = env.reset()
+    td["observation"] = start
+    td["action"] = torch.tensor([[0.5], [0.5]])
+    out = env.step(td)["next"]
+    torch.testing.assert_close(out["observation"], torch.tensor([[0.49, 0.05], [-0.5, 0.0]]))
+    assert out["terminated"].squeeze(-1).tolist() == [True, False]
+    assert not out["truncated"].any()
+    torch.testing.assert_close(out["reward"].squeeze(-1), torch.tensor([100.0 - 0.025, -0.025]))
