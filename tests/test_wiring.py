@@ -207,31 +207,42 @@ def test_the_model_metrics_measure_the_model_on_the_episode_it_was_not_fitted_on
     assert metrics["model/one_step_error_ratio"] == pytest.approx(mse / persistence, rel=1e-9)
 
 
-def test_a_crash_while_writing_a_results_row_loses_no_row_on_resume(tmp_path, monkeypatch) -> None:
-    """The row is written before the checkpoint: a crash between the two leaves a checkpoint
-    that the rows reach, so the resumed run has every episode once, as an uninterrupted one."""
-    from torchrl_oscar.results import ResultsWriter
+@pytest.mark.parametrize("crash_in", ["results_write", "checkpoint_save"])
+def test_a_kill_between_row_and_checkpoint_leaves_no_duplicate_or_missing_row(
+    tmp_path, monkeypatch, crash_in
+) -> None:
+    """Die in the 3rd results write or the 3rd checkpoint save, resume: the rows are the
+    uninterrupted run's (each episode once: rows past the checkpoint are dropped, and no
+    checkpoint is ever ahead of the results)."""
+    from torchrl_oscar.results import ResultsWriter, read_run
+    from torchrl_oscar.training.checkpointing import RunCheckpoint
 
-    straight = run(compose(_overrides("oscar", "mountaincar", tmp_path / "straight", "episodes=3")))
+    base = ["episodes=4", "checkpoint_every=1", "logger=none"]
+    run(compose(tiny("sac", "mountaincar", tmp_path / "straight", *base)))
+    owner, name = (
+        (ResultsWriter, "write") if crash_in == "results_write" else (RunCheckpoint, "save")
+    )
+    original = getattr(owner, name)
     calls = {"n": 0}
-    write = ResultsWriter.write
 
-    def crash_on_second_row(self, row):
+    def crash_at_third(self, *args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 2:
-            raise RuntimeError("simulated crash while writing a row")
-        return write(self, row)
+        if calls["n"] == 3:
+            raise RuntimeError("simulated kill")
+        return original(self, *args, **kwargs)
 
-    overrides = _overrides("oscar", "mountaincar", tmp_path / "split", "episodes=3")
-    monkeypatch.setattr(ResultsWriter, "write", crash_on_second_row)
-    with pytest.raises(RuntimeError, match="simulated crash"):
-        run(compose([*overrides, "checkpoint_every=1"]))
-    monkeypatch.setattr(ResultsWriter, "write", write)
-    resumed = run(compose([*overrides, "checkpoint_every=1", f"resume={tmp_path / 'split'}"]))
-    rows = _result_rows(tmp_path / "split")
-    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
-    assert [float(r["return"]) for r in rows] == pytest.approx(straight.returns)
-    assert resumed.returns == straight.returns[1:]
+    split = tmp_path / "split"
+    monkeypatch.setattr(owner, name, crash_at_third)
+    with pytest.raises(RuntimeError, match="simulated kill"):
+        run(compose(tiny("sac", "mountaincar", split, *base)))
+    monkeypatch.setattr(owner, name, original)
+    run(compose(tiny("sac", "mountaincar", split, *base, f"resume={split}")))
+
+    def rows(run_dir):
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in read_run(run_dir)[1]]
+
+    assert [int(r["episode"]) for r in rows(split)] == [1, 2, 3, 4]
+    assert rows(split) == rows(tmp_path / "straight")
 
 
 # ------------------------------------------------------------------ SAC targets
