@@ -46,6 +46,19 @@ class AcrobotContinuousEnv(AcrobotEnv):
         super().__init__(render_mode=render_mode)
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float32)
 
+    def settle(self, state: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        """Make ``state`` ([θ1, θ2, θ̇1, θ̇2]) the current one as ``step`` does (angles wrapped
+        to [−π, π], velocities capped); return its observation, reward and goal flag."""
+        state = np.array(state[:4], dtype=np.float64)
+        state[0] = wrap(state[0], -np.pi, np.pi)
+        state[1] = wrap(state[1], -np.pi, np.pi)
+        state[2] = bound(state[2], -self.MAX_VEL_1, self.MAX_VEL_1)
+        state[3] = bound(state[3], -self.MAX_VEL_2, self.MAX_VEL_2)
+        self.state = state
+        obs = self._get_ob()
+        terminated = bool(self._goal_reached(obs))
+        return obs, 0.0 if terminated else -1.0, terminated
+
     def step(self, a: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Advance one ``dt`` with torque ``clip(a, -1, 1)``.
 
@@ -61,15 +74,7 @@ class AcrobotContinuousEnv(AcrobotEnv):
         if self.torque_noise_max > 0:
             torque += self.np_random.uniform(-self.torque_noise_max, self.torque_noise_max)
         s_augmented = np.append(self.state, torque)
-        ns = rk4(self._dsdt, s_augmented, [0, self.dt])
-        ns[0] = wrap(ns[0], -np.pi, np.pi)
-        ns[1] = wrap(ns[1], -np.pi, np.pi)
-        ns[2] = bound(ns[2], -self.MAX_VEL_1, self.MAX_VEL_1)
-        ns[3] = bound(ns[3], -self.MAX_VEL_2, self.MAX_VEL_2)
-        self.state = ns
-        obs = self._get_ob()
-        terminated = self._goal_reached(obs)
-        reward = 0.0 if terminated else -1.0
+        obs, reward, terminated = self.settle(rk4(self._dsdt, s_augmented, [0, self.dt]))
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, {}

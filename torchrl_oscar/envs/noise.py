@@ -268,19 +268,10 @@ def _perturb_mountaincar(sim: Any, eta: np.ndarray, action: np.ndarray) -> tuple
 
 
 def _perturb_acrobot(sim: Any, eta: np.ndarray, action: np.ndarray) -> tuple:
-    """Our Acrobot: add ``η`` to ``[θ1, θ2, θ̇1, θ̇2]``, wrap the angles and cap the velocities
-    as its ``step`` does; cos/sin, goal and reward (``0`` at the goal, else ``−1``) from it."""
-    from gymnasium.envs.classic_control.acrobot import bound, wrap
-
-    state = np.asarray(sim.state, dtype=np.float64) + eta
-    state[0] = wrap(state[0], -np.pi, np.pi)
-    state[1] = wrap(state[1], -np.pi, np.pi)
-    state[2] = bound(state[2], -sim.MAX_VEL_1, sim.MAX_VEL_1)
-    state[3] = bound(state[3], -sim.MAX_VEL_2, sim.MAX_VEL_2)
-    sim.state = state
-    obs = sim._get_ob()
-    terminated = sim._goal_reached(obs)
-    return obs, 0.0 if terminated else -1.0, terminated
+    """Our Acrobot: add ``η`` to ``[θ1, θ2, θ̇1, θ̇2]``, then wrap the angles and cap the
+    velocities as its ``step`` does; cos/sin, goal and reward (``0`` at the goal, else ``−1``)
+    from it (:meth:`AcrobotContinuousEnv.settle`)."""
+    return sim.settle(np.asarray(sim.state, dtype=np.float64) + eta)
 
 
 _GYM_PERTURB = {"mountaincar": _perturb_mountaincar, "acrobot": _perturb_acrobot}
