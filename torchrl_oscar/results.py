@@ -24,6 +24,7 @@ Examples:
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -44,6 +45,7 @@ __all__ = [
     "read_run",
     "upgrade_legacy_results",
     "write_metadata",
+    "write_text_atomically",
 ]
 
 RESULTS_FILE = "results.csv"
@@ -98,13 +100,20 @@ def git_commit(path: Path | str | None = None) -> str:
     return out or "unknown"
 
 
+def write_text_atomically(path: Path | str, text: str) -> None:
+    """Replace ``path``'s content with ``text`` (no newline translation) through a temporary
+    file and one rename: a crash leaves the old file or the new one, whole."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, newline="")
+    os.replace(tmp, path)
+
+
 def write_metadata(run_dir: Path | str, metadata: RunMetadata) -> Path:
     """Write ``run_dir/run.json`` atomically (a crash leaves the previous version whole)."""
     path = Path(run_dir) / METADATA_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(asdict(metadata), indent=2) + "\n")
-    os.replace(tmp, path)
+    write_text_atomically(path, json.dumps(asdict(metadata), indent=2) + "\n")
     return path
 
 
@@ -199,12 +208,11 @@ class ResultsWriter:
     def _keep_rows_up_to(self, episode: int) -> None:
         with self.path.open(newline="") as f:
             rows = [row for row in csv.DictReader(f) if int(row["episode"]) <= episode]
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
-        os.replace(tmp, self.path)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=RESULT_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+        write_text_atomically(self.path, text.getvalue())
 
     def write(self, row: dict[str, Any]) -> None:
         """Append one episode's row (keys: :data:`RESULT_COLUMNS`; missing ones stay empty).
@@ -255,8 +263,6 @@ def upgrade_legacy_results(run_dir: Path | str, solved_return: float | None = No
         solved_return=solved_return,
         resumes=resumes,
     )
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(body) + "\n")
     write_metadata(run_dir, metadata)
-    os.replace(tmp, path)
+    write_text_atomically(path, "\n".join(body) + "\n")
     return True

@@ -31,7 +31,14 @@ from torchrl.checkpoint import StopOnSignal
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
-from torchrl_oscar.results import ResultsWriter, RunMetadata, git_commit, read_metadata
+from torchrl_oscar.results import (
+    METADATA_FILE,
+    ResultsWriter,
+    RunMetadata,
+    git_commit,
+    read_metadata,
+    write_text_atomically,
+)
 from torchrl_oscar.tasks import Task, get_task
 from torchrl_oscar.training.checkpointing import (
     RunCheckpoint,
@@ -47,7 +54,7 @@ from torchrl_oscar.training.factories import (
     make_collector,
     make_components,
 )
-from torchrl_oscar.training.loggers import logger_state, make_logger
+from torchrl_oscar.training.loggers import is_wandb, logger_state, make_logger
 
 __all__ = ["RunSummary", "run"]
 
@@ -360,7 +367,7 @@ def _keep_equations_up_to(run_dir: Path, episode: int | None) -> None:
         return
     blocks = [b for b in path.read_text().split("\n\n") if b.strip()]
     kept = [b for b in blocks if int(b.split(",", 1)[0].removeprefix("# episode ")) <= episode]
-    path.write_text("".join(b + "\n\n" for b in kept))
+    write_text_atomically(path, "".join(b + "\n\n" for b in kept))
 
 
 def _write_equations(run_dir: Path, episode: int, c: Components, logger, env_steps: int) -> None:
@@ -370,7 +377,7 @@ def _write_equations(run_dir: Path, episode: int, c: Components, logger, env_ste
     with (run_dir / "equations.txt").open("a") as f:
         f.write(f"# episode {episode + 1}, env steps {env_steps}, fit {int(c.sindy.n_fits)}\n")
         f.write("\n".join(lines) + "\n\n")
-    if logger is not None and type(logger).__name__ == "WandbLogger":
+    if is_wandb(logger):
         import wandb
 
         table = wandb.Table(columns=["episode", "state", "equation"])
@@ -384,7 +391,7 @@ def _metadata(
 ) -> RunMetadata:
     """What ``run.json`` records; a resume appends ``{after_episode, commit}`` to the run's."""
     commit = git_commit()
-    if resumed_after is not None and (run_dir / "run.json").is_file():
+    if resumed_after is not None and (run_dir / METADATA_FILE).is_file():
         metadata = read_metadata(run_dir)
         metadata.resumes.append({"after_episode": resumed_after, "commit": commit})
         return metadata

@@ -23,9 +23,10 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import Logger
 from torchrl.record.loggers.tensorboard import TensorboardLogger
 
+from torchrl_oscar.results import write_text_atomically
 from torchrl_oscar.training.config import flatten_config
 
-__all__ = ["ResumableTensorboardLogger", "logger_state", "make_logger"]
+__all__ = ["ResumableTensorboardLogger", "is_wandb", "logger_state", "make_logger"]
 
 
 class ResumableTensorboardLogger(TensorboardLogger):
@@ -100,10 +101,15 @@ def make_logger(
     return factory(exp_name=exp_name, **{dir_key: str(run_dir)}, **extra)
 
 
+def is_wandb(logger: Logger | None) -> bool:
+    """Whether ``logger`` is TorchRL's W&B logger (checked by name: wandb stays optional)."""
+    return logger is not None and _is(type(logger).__name__, "WandbLogger")
+
+
 def logger_state(logger: Logger | None) -> dict[str, Any]:
     """What a resumed run needs to continue ``logger``'s run: the W&B run id and its last step."""
     experiment = getattr(logger, "experiment", None)
-    if logger is None or not _is(type(logger).__name__, "WandbLogger"):
+    if not is_wandb(logger):
         return {}
     return {"wandb_id": experiment.id, "wandb_step": max(int(experiment.step) - 1, 0)}
 
@@ -113,6 +119,4 @@ def _cut_csv_scalars(scalars_dir: Path, last_step: int) -> None:
     for path in scalars_dir.rglob("*.csv"):
         lines = path.read_text().splitlines(keepends=True)
         kept = [line for line in lines if int(float(line.split(",", 1)[0])) <= last_step]
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("".join(kept))
-        os.replace(tmp, path)
+        write_text_atomically(path, "".join(kept))
