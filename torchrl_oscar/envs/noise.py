@@ -48,6 +48,7 @@ __all__ = [
     "TYPICAL_STEP",
     "TYPICAL_STEP_NAMES",
     "NoiseConfig",
+    "NoiseConfigError",
     "NoisyTransitions",
     "TransitionNoise",
     "make_noisy_cartpole",
@@ -138,6 +139,15 @@ class _Mixture:
         return self.m**2 + self.s**2
 
 
+class NoiseConfigError(ValueError):
+    """A bad noise setting: the ``field`` (``family``, ``scale``, ``seed``), its ``value``
+    and the ``rule`` it breaks (``validate`` reports it as ``env.noise.<field>``)."""
+
+    def __init__(self, field: str, value: object, rule: str) -> None:
+        super().__init__(f"noise {field}={value!r} is invalid: {rule}")
+        self.field, self.value, self.rule = field, value, rule
+
+
 @dataclass(frozen=True)
 class NoiseConfig:
     """What ``env.noise`` says: a family, a scale (≥ 0) and a seed (``None``: the env's seed).
@@ -155,19 +165,16 @@ class NoiseConfig:
 
     def __post_init__(self) -> None:
         if self.family not in NOISE_FAMILIES:
-            raise ValueError(
-                f"unknown noise family {self.family!r}; allowed: {', '.join(NOISE_FAMILIES)}"
-            )
+            raise NoiseConfigError("family", self.family, f"allowed: {', '.join(NOISE_FAMILIES)}")
         scale = self.scale
-        if isinstance(scale, bool) or not isinstance(scale, int | float):
-            raise ValueError(f"noise scale must be a number, got {scale!r}")
-        if not (math.isfinite(scale) and scale >= 0):
-            raise ValueError(f"noise scale must be a finite number >= 0, got {scale!r}")
+        number = isinstance(scale, int | float) and not isinstance(scale, bool)
+        if not (number and math.isfinite(scale) and scale >= 0):
+            raise NoiseConfigError("scale", scale, "must be a finite number >= 0")
         if self.family == "none" and scale != 0:
-            raise ValueError(f"noise family 'none' adds no noise: its scale must be 0, got {scale}")
+            raise NoiseConfigError("scale", scale, "must be 0 with family=none (choose a family)")
         seed = self.seed
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-            raise ValueError(f"noise seed must be an int or None, got {seed!r}")
+            raise NoiseConfigError("seed", seed, "must be an integer or null")
 
     @property
     def active(self) -> bool:

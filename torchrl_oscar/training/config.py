@@ -14,13 +14,14 @@ from collections.abc import Sequence
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_oscar.config_files import CONF_DIR
+from torchrl_oscar.envs.model_env import ON_LIMITS
+from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
 from torchrl_oscar.tasks import TASK_NAMES
 
 __all__ = ["ALGO_NAMES", "CONF_DIR", "ConfigError", "compose", "model_kind", "validate"]
 
 ALGO_NAMES = ("oscar", "sindy_sac", "sac")
 MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none"}
-ON_LIMITS = ("terminate", "truncate")
 
 
 def flatten_config(node: object, prefix: str = "") -> dict[str, object]:
@@ -146,7 +147,7 @@ def validate(cfg: DictConfig) -> None:
             _fail(
                 "algo.model_env.on_limits",
                 cfg.algo.model_env.on_limits,
-                "allowed: terminate, truncate",
+                f"allowed: {', '.join(ON_LIMITS)}",
             )
     if kind == "center":
         _positive_int(cfg, "algo.imagined_buffer_size")
@@ -162,21 +163,15 @@ def validate(cfg: DictConfig) -> None:
 
 
 def _check_noise(cfg: DictConfig) -> None:
-    """``env.noise``: a known family, a finite scale >= 0 (0 with ``none``), an int seed."""
-    if OmegaConf.select(cfg, "env.noise") is None:
+    """``env.noise``: the rules of :class:`~torchrl_oscar.envs.noise.NoiseConfig` (a known
+    family, a finite scale >= 0 and 0 with ``none``, an int seed), reported with the key."""
+    noise = OmegaConf.select(cfg, "env.noise")
+    if noise is None:
         return  # a user's own env config without transition noise
-    from torchrl_oscar.envs.noise import NOISE_FAMILIES
-
-    family = OmegaConf.select(cfg, "env.noise.family")
-    if family not in NOISE_FAMILIES:
-        _fail("env.noise.family", family, f"allowed: {', '.join(NOISE_FAMILIES)}")
-    _positive_float(cfg, "env.noise.scale", allow_zero=True)
-    scale = OmegaConf.select(cfg, "env.noise.scale")
-    if family == "none" and scale != 0:
-        _fail("env.noise.scale", scale, "must be 0 with env.noise.family=none (choose a family)")
-    seed = OmegaConf.select(cfg, "env.noise.seed")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        _fail("env.noise.seed", seed, "must be an integer or null")
+    try:
+        NoiseConfig.parse(OmegaConf.to_container(noise, resolve=True))
+    except NoiseConfigError as error:
+        _fail(f"env.noise.{error.field}", error.value, error.rule)
 
 
 def _check_paper_settings(cfg: DictConfig) -> None:
