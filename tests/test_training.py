@@ -163,6 +163,13 @@ def _wandb_runs(run_dir: Path) -> list[Path]:
     return sorted((run_dir / "wandb").glob("offline-run-*"))
 
 
+def _wandb_id(offline_run: Path) -> str:
+    """The run id, from the run's ``run-<id>.wandb`` file (the folder's name gets a ``-1``
+    suffix when two runs start within the same second)."""
+    (record,) = offline_run.glob("run-*.wandb")
+    return record.stem.removeprefix("run-")
+
+
 def test_wandb_offline_run_holds_our_metrics_and_a_resume_continues_its_id(tmp_path) -> None:
     run(compose(tiny("oscar", "mountaincar", tmp_path, "logger=wandb")))
     runs = _wandb_runs(tmp_path)
@@ -170,11 +177,11 @@ def test_wandb_offline_run_holds_our_metrics_and_a_resume_continues_its_id(tmp_p
     blobs = b"".join(p.read_bytes() for p in runs[0].rglob("*.wandb"))
     for key in (b"train/return", b"loss/qvalue", b"model/one_step_error_ratio", b"model/equations"):
         assert key in blobs, key
-    run_id = runs[0].name.rsplit("-", 1)[-1]
+    run_id = _wandb_id(runs[0])
     more = ["logger=wandb", "episodes=3", "resume=auto"]
     run(compose(tiny("oscar", "mountaincar", tmp_path, *more)))
     resumed = [r for r in _wandb_runs(tmp_path) if r != runs[0]]
-    assert [r.name.rsplit("-", 1)[-1] for r in resumed] == [run_id]  # the same W&B run
+    assert [_wandb_id(r) for r in resumed] == [run_id]  # the same W&B run
     record = b"".join(p.read_bytes() for p in resumed[0].rglob("*.wandb"))
     assert run_id.encode() in record and b"_step" in record  # rewound: resume_from=<id>?_step=
 
