@@ -9,11 +9,12 @@ defaults:
   - logger: csv
   - paper: ${env}_${algo}
 
-seed: 0
+seed: 0                    # an int; or a list, seed=[0,1,2,3,4]: K seeds in one process (run_dir/seed<k>/)
 episodes: 100              # real episodes (the paper's budget is set per task in conf/paper)
 device: cpu
 threads: 1                 # torch.set_num_threads
-run_dir: ${oscar_run_dir:${resume},runs/${env.name}_${algo.name}_seed${seed}_${now:%Y%m%d_%H%M%S}}
+precision: fp32            # fp32 | bf16: the networks compute in bfloat16 (fp32 master weights)
+run_dir: ${oscar_run_dir:${resume},runs/${env.name}_${algo.name}_${oscar_seed_tag:${seed}}_${now:%Y%m%d_%H%M%S}}
 resume: null               # a run_dir to continue from its checkpoint; auto: continue run_dir if it has one
 checkpoint_every: 10       # episodes between checkpoints (one is always written at the end)
 progress: true             # tqdm bar over real episodes

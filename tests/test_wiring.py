@@ -47,12 +47,14 @@ def _warm_up(c: Components) -> None:
 
 
 def _imagine(c: Components, td=None, steps: int = 1):
-    """Imagined transitions as the loop makes them (reset, act on ``W_acting``, step)."""
+    """Imagined ``[1, b]`` transitions as the loop makes them (reset, the learner's stacked
+    actors act on ``W_acting``, step)."""
     td = c.model_env.reset() if td is None else td
+    policy = c.learner.policy(["observation", "W_acting"])
     transitions = []
     for _ in range(steps):
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            td = c.policy(td)
+            td = policy(td)
         transition, td = c.model_env.step_and_maybe_reset(td)
         transitions.append(transition)
     return transitions
@@ -62,25 +64,26 @@ def _capture_components(monkeypatch) -> list[dict]:
     """Record the components :func:`run` builds and their parameters before any training
     (a pass-through wrapper around the real factory)."""
     built: list[dict] = []
-    factory = dyna.make_components
+    factory = dyna.make_seed_group
 
-    def recording_factory(cfg, task):
-        c = factory(cfg, task)
-        built.append({"components": c, "initial": _parameters(c)})
-        return c
+    def recording_factory(cfgs, task):
+        group = factory(cfgs, task)
+        for c in group.seeds:
+            built.append({"components": c, "initial": _parameters(c)})
+        return group
 
-    monkeypatch.setattr(dyna, "make_components", recording_factory)
+    monkeypatch.setattr(dyna, "make_seed_group", recording_factory)
     return built
 
 
 def _parameters(c: Components) -> dict[str, torch.Tensor]:
-    """Copies of what SAC trains: actor, both critics, their targets and log α."""
-    loss = c.learner.loss
-    out = {f"actor.{k}": v for k, v in loss.actor_network_params.flatten_keys().items()}
-    out |= {f"critic.{k}": v for k, v in loss.qvalue_network_params.flatten_keys().items()}
-    out |= {f"target.{k}": v for k, v in loss.target_qvalue_network_params.flatten_keys().items()}
-    out["log_alpha"] = loss.log_alpha
-    return {k: v.detach().clone() for k, v in out.items()}
+    """Copies of what SAC trains for this seed: actor, both critics, their targets, log α."""
+    state = c.learner.seed(c.slot).state_dict()
+    return {
+        f"{name}.{i}": t
+        for name in ("actor", "critic", "target_critic", "log_alpha")
+        for i, t in enumerate(state[name])
+    }
 
 
 def _result_rows(run_dir: Path) -> list[dict[str, str]]:
@@ -94,32 +97,40 @@ def _result_rows(run_dir: Path) -> list[dict[str, str]]:
 
 # ------------------------------------------------------------------ actor / policy
 def test_the_acting_policy_is_the_trained_actor(tmp_path) -> None:
-    """The policy (reads ``W_acting``) holds the very tensors SAC optimises (the actor, which
-    reads ``W``): same storage, and after an SAC update both give the same new outputs."""
+    """The real envs' policy (reads ``W_acting``), the actor (reads ``W``) and the learner's
+    stacked actors share the very tensors SAC optimises (the same storage), and after an SAC
+    update all of them give the same new outputs."""
     _, c = _build(tmp_path)
     policy, actor = dict(c.policy.named_parameters()), dict(c.actor.named_parameters())
-    trained = c.learner.loss.actor_network_params.flatten_keys()
-    assert policy and policy.keys() == actor.keys() == set(trained.keys())
+    stack = {p.untyped_storage().data_ptr() for p in c.learner.actor.parameters()}
+    assert policy and policy.keys() == actor.keys()
     for name, p in actor.items():
-        assert p.data_ptr() == policy[name].data_ptr() == trained[name].data_ptr(), name
+        assert p.data_ptr() == policy[name].data_ptr(), name
+        assert p.untyped_storage().data_ptr() in stack, name  # a view of the trained stack
 
     _warm_up(c)
-    state = c.model_env.reset()
+    state = c.model_env.reset()[0]
     probe = TensorDict(
         {"observation": state["observation"], "W": state["W"], "W_acting": state["W"].clone()},
         batch_size=state.batch_size,
     )
+    stacked = c.learner.policy(["observation", "W_acting"])
 
-    def outputs(module) -> tuple[torch.Tensor, torch.Tensor]:
+    def outputs(module, td) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
-            out = module(probe.clone())
+            out = module(td.clone())
         return out["loc"], out["scale"]
 
-    before = outputs(c.policy)
-    assert all(torch.equal(a, b) for a, b in zip(outputs(c.actor), before, strict=True))
+    def agree() -> tuple[torch.Tensor, torch.Tensor]:
+        mine = outputs(c.policy, probe)
+        assert all(torch.equal(a, b) for a, b in zip(outputs(c.actor, probe), mine, strict=True))
+        for a, b in zip(outputs(stacked, probe.unsqueeze(0)), mine, strict=True):
+            torch.testing.assert_close(a[0], b, rtol=1e-5, atol=1e-6)
+        return mine
+
+    before = agree()
     c.learner.update(_imagine(c)[0])
-    after = outputs(c.policy)
-    assert all(torch.equal(a, b) for a, b in zip(outputs(c.actor), after, strict=True))
+    after = agree()
     assert not torch.equal(after[0], before[0])  # the update moved the policy itself
 
 
@@ -252,20 +263,20 @@ def test_target_critics_move_by_polyak_averaging_with_the_configured_tau(tmp_pat
     extra = [] if tau is None else [f"algo.sac.tau={tau}"]
     cfg, c = _build(tmp_path, "oscar", *extra)
     tau = float(cfg.algo.sac.tau)
-    loss = c.learner.loss
+    learner = c.learner
 
-    def flat(params) -> dict[str, torch.Tensor]:
-        return {k: v.detach().clone() for k, v in params.flatten_keys().items()}
+    def flat(module) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in module.named_parameters()}
 
-    online, target = flat(loss.qvalue_network_params), flat(loss.target_qvalue_network_params)
+    online, target = flat(learner.critic), flat(learner.target_critic)
     assert online.keys() == target.keys()
     assert all(torch.equal(online[k], target[k]) for k in online)  # targets start as copies
     _warm_up(c)
     transitions = _imagine(c, steps=3)
     for transition in transitions:
-        before = flat(loss.target_qvalue_network_params)
+        before = flat(learner.target_critic)
         c.learner.update(transition)
-        online, target = flat(loss.qvalue_network_params), flat(loss.target_qvalue_network_params)
+        online, target = flat(learner.critic), flat(learner.target_critic)
         for k in online:
             expected = (1 - tau) * before[k] + tau * online[k]
             torch.testing.assert_close(target[k], expected, rtol=1e-6, atol=1e-7)
@@ -341,11 +352,11 @@ def test_a_smoke_run_really_trains_sac(algo, tmp_path, monkeypatch) -> None:
     assert not unmoved, unmoved
     lengths = [int(r["length"]) for r in _result_rows(tmp_path)]
     if algo == "oscar":
-        assert c.learner.updates == cfg.episodes * cfg.algo.imagined_steps
+        assert c.learner.updates[c.slot] == cfg.episodes * cfg.algo.imagined_steps
     elif algo == "sac":
-        assert c.learner.updates == sum(lengths[cfg.algo.warmup_episodes :])
+        assert c.learner.updates[c.slot] == sum(lengths[cfg.algo.warmup_episodes :])
     else:
-        assert c.learner.updates > 0
+        assert c.learner.updates[c.slot] > 0
     losses = {**summary.first_losses, **summary.last_metrics}
     losses = {k: v for k, v in losses.items() if k.startswith("loss/")}
     assert {"loss/actor", "loss/qvalue", "loss/alpha"} <= losses.keys()

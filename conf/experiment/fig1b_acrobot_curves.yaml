@@ -19,7 +19,7 @@ hydra:
   mode: MULTIRUN
   sweep:
     dir: multirun/fig1b_acrobot_curves
-    subdir: ${algo.name}_seed${seed}
+    subdir: ${algo.name}_${oscar_seed_tag:${seed}}
   sweeper:
     params:
       algo: oscar,sindy_sac,sac

@@ -20,7 +20,7 @@ hydra:
   mode: MULTIRUN
   sweep:
     dir: multirun/fig2b_mountaincar_lambda
-    subdir: lambda${algo.ball.scale}_seed${seed}
+    subdir: lambda${algo.ball.scale}_${oscar_seed_tag:${seed}}
   sweeper:
     params:
       algo.ball.scale: 0.01,0.1,1.0

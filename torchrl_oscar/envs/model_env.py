@@ -27,12 +27,13 @@ concatenates ``s`` and ``W``); no concatenated key is stored.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Literal, Protocol
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import ModelBasedEnvBase
 
@@ -126,12 +127,16 @@ def _guard_reward(reward: torch.Tensor, nonfinite: torch.Tensor) -> torch.Tensor
 class OscarModelEnv(ModelBasedEnvBase):
     """``b`` imagined environments, each stepped by a model sampled from the confidence ball.
 
+    With one sampler per seed (K seeds trained in one process) the batch is ``[K, b]``: row
+    ``k`` draws its models from seed ``k``'s ball and starts from seed ``k``'s states.
+
     Args:
         task: the task (known reward, goal, limits, angle pairs, action bounds).
         sampler: draws models from the confidence ball (its ``scale`` is λ, its ``mode`` the
-            sampling rule).
-        start_states: where episodes start (the training loop passes the real replay buffer).
-        batch_size: number of imagined environments ``b``.
+            sampling rule); a sequence of K samplers for a ``[K, b]`` batch.
+        start_states: where episodes start (the training loop passes the real replay buffer);
+            a sequence of K of them with K samplers.
+        batch_size: number of imagined environments ``b`` (per seed).
         library: the feature library of the models (default: ``task.library``).
         resample: ``"step"`` (the paper: every imagined step uses fresh models for the states
             that continue) or ``"episode"`` (one model per imagined episode).
@@ -165,8 +170,8 @@ class OscarModelEnv(ModelBasedEnvBase):
     def __init__(
         self,
         task: Task,
-        sampler: ModelSampler,
-        start_states: StartStates | Callable[[int], torch.Tensor],
+        sampler: ModelSampler | Sequence[ModelSampler],
+        start_states: StartStates | Callable[[int], torch.Tensor] | Sequence[StartStates],
         batch_size: int,
         *,
         library: FeatureLibrary | None = None,
@@ -184,12 +189,21 @@ class OscarModelEnv(ModelBasedEnvBase):
             raise ValueError(f"on_limits must be one of {ON_LIMITS}, got {on_limits!r}")
         library = task.library if library is None else library
         n_states, n_actions = task.obs_dim, task.action_dim
-        ball = sampler.ball
-        if sampler.dtype != torch.float32:
+        per_seed = not isinstance(sampler, ModelSampler)
+        samplers = list(sampler) if per_seed else [sampler]
+        starts = list(start_states) if per_seed else [start_states]
+        if not samplers or len(starts) != len(samplers):
             raise ValueError(
-                f"the sampler draws {sampler.dtype} models; the model env runs in float32 "
-                "(pass ModelSampler(..., dtype=torch.float32))"
+                f"need one start-state source per sampler, got {len(samplers)} samplers and "
+                f"{len(starts)} start-state sources"
             )
+        for s in samplers:
+            if s.dtype != torch.float32:
+                raise ValueError(
+                    f"the sampler draws {s.dtype} models; the model env runs in float32 "
+                    "(pass ModelSampler(..., dtype=torch.float32))"
+                )
+        ball = samplers[0].ball
         if library.n_inputs != n_states + n_actions:
             raise ValueError(
                 f"library takes {library.n_inputs} inputs but task {task.name!r} has "
@@ -202,18 +216,24 @@ class OscarModelEnv(ModelBasedEnvBase):
             )
         world_model = _make_world_model(
             task,
-            sampler,
+            samplers if per_seed else sampler,
             library,
             resample,
             bool(acting_model),
             on_limits,
             bool(clamp_physics),
         )
-        super().__init__(world_model, device=device, batch_size=torch.Size([int(batch_size)]))
+        seeds = (len(samplers),) if per_seed else ()
+        super().__init__(
+            world_model, device=device, batch_size=torch.Size([*seeds, int(batch_size)])
+        )
         self.task = task
-        self.sampler = sampler
+        #: the samplers, one per seed (one, for an unseeded ``[b]`` batch)
+        self.samplers = samplers
+        self.sampler = samplers[0]
         self.library = library
         self.start_states = start_states
+        self._starts = starts
         self.resample: Resample = resample
         self.acting_model = bool(acting_model)
         self.on_limits: OnLimits = on_limits
@@ -256,25 +276,29 @@ class OscarModelEnv(ModelBasedEnvBase):
         return out.select(*keys)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        b = self.batch_size[0]
+        batch = self.batch_size
+        n_seeds, b = len(self.samplers), batch[-1]
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        rows = (
-            torch.arange(b, device=self.device)
-            if mask is None
-            else mask.reshape(b, -1).any(-1).nonzero().squeeze(-1)
-        )
-        n = int(rows.numel())
         p, d = self.task.obs_dim, self.library.n_features
         out = TensorDict(
             {
-                "observation": torch.zeros(b, p, device=self.device),
-                **{k: torch.zeros(b, p, d, device=self.device) for k in self.model_keys},
+                "observation": torch.zeros(n_seeds, b, p, device=self.device),
+                **{k: torch.zeros(n_seeds, b, p, d, device=self.device) for k in self.model_keys},
             },
-            batch_size=self.batch_size,
+            batch_size=[n_seeds, b],
             device=self.device,
         )
-        if n:
-            states = torch.as_tensor(self.start_states(n)).to(self.device, torch.float32)
+        resets = (
+            torch.ones(n_seeds, b, dtype=torch.bool, device=self.device)
+            if mask is None
+            else mask.reshape(n_seeds, b, -1).any(-1)
+        )
+        for k, (sampler, start_states) in enumerate(zip(self.samplers, self._starts, strict=True)):
+            rows = resets[k].nonzero().squeeze(-1)
+            n = int(rows.numel())
+            if not n:
+                continue
+            states = torch.as_tensor(start_states(n)).to(self.device, torch.float32)
             if states.shape != (n, p):
                 raise ValueError(
                     f"start_states({n}) returned shape {tuple(states.shape)}, expected ({n}, {p})"
@@ -282,21 +306,25 @@ class OscarModelEnv(ModelBasedEnvBase):
             bad = int((~torch.isfinite(states).all(-1)).sum())
             if bad:
                 raise ValueError(f"start_states({n}) returned {bad} rows with NaN or Inf")
-            models = self.sampler.sample(n).to(self.device)
-            acting = self.sampler.sample(n).to(self.device) if self.acting_model else models
-            out["observation"][rows] = states
-            out["W"][rows] = models
-            out["W_acting"][rows] = acting
+            models = sampler.sample(n).to(self.device)
+            acting = sampler.sample(n).to(self.device) if self.acting_model else models
+            seed_rows = out[k]
+            seed_rows["observation"][rows] = states
+            seed_rows["W"][rows] = models
+            seed_rows["W_acting"][rows] = acting
             if self.resample == "step":
-                out["W_upcoming"][rows] = models
-        flag = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
+                seed_rows["W_upcoming"][rows] = models
+        out = out.reshape(batch)
+        flag = torch.zeros(*batch, 1, dtype=torch.bool, device=self.device)
         out.update({"done": flag, "terminated": flag.clone(), "truncated": flag.clone()})
         return out
 
     def _set_seed(self, seed: int | None) -> None:
-        """Seeds the sampler's private generator (start states follow their source's RNG)."""
+        """Seeds the samplers' private generators (seed ``k``'s with ``seed + k``; start states
+        follow their sources' RNG)."""
         if seed is not None:
-            self.sampler.reseed(int(seed))
+            for k, sampler in enumerate(self.samplers):
+                sampler.reseed(int(seed) + k)
 
 
 def _same(x: torch.Tensor) -> torch.Tensor:
@@ -324,9 +352,25 @@ class _Termination(torch.nn.Module):
         return terminated, truncated, terminated | truncated
 
 
+class _SampleEachSeed(TensorDictModuleBase):
+    """Fresh models for a ``[K, b]`` batch: row ``k`` from seed ``k``'s sampler."""
+
+    def __init__(self, samplers: Sequence[ModelSampler], out_key: NestedKey) -> None:
+        super().__init__()
+        self.samplers = list(samplers)
+        self.in_keys = []
+        self.out_keys = [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = tensordict.batch_size[-1]
+        models = torch.stack([s.sample(n) for s in self.samplers])
+        tensordict.set(self.out_keys[0], models.to(tensordict.device or models.device))
+        return tensordict
+
+
 def _make_world_model(
     task: Task,
-    sampler: ModelSampler,
+    sampler: ModelSampler | Sequence[ModelSampler],
     library: FeatureLibrary,
     resample: Resample,
     acting_model: bool,
@@ -335,11 +379,17 @@ def _make_world_model(
 ) -> TensorDictSequential:
     """Model sampler → W φ(s, a) → renormalise → finite guard → reward → goal / limits."""
     modules: list[TensorDictModule] = []
+
+    def sampling_to(key: str) -> TensorDictModuleBase:
+        if isinstance(sampler, ModelSampler):
+            return sampler.writing_to(key)
+        return _SampleEachSeed(sampler, key)
+
     if resample == "step":
         # Models of the *next* step; this step's model is W (set from W_upcoming in _step).
-        modules.append(sampler.writing_to("W_upcoming"))
+        modules.append(sampling_to("W_upcoming"))
         if acting_model:
-            modules.append(sampler.writing_to("W_acting"))
+            modules.append(sampling_to("W_acting"))
         else:
             modules.append(TensorDictModule(_same, ["W_upcoming"], ["W_acting"]))
     modules += [

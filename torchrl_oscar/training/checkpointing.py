@@ -93,7 +93,8 @@ class RunCheckpoint:
         self, run_dir: Path, components: Any, run_state: dict, *, every: int, keep_last: int = 1
     ) -> None:
         c = components
-        parts: dict[str, Any] = {"learner": c.learner, "run_state": run_state}
+        # this seed's slice of the (possibly K-seed) learner: a single-seed run's state
+        parts: dict[str, Any] = {"learner": c.learner.seed(c.slot), "run_state": run_state}
         if c.sindy is not None:
             parts.update(sindy=c.sindy, ball=c.ball, sampler=_GeneratorState(c.sampler.generator))
         for name, env in (("env_noise", c.env), ("eval_env_noise", c.eval_env)):
@@ -113,11 +114,13 @@ class RunCheckpoint:
             optional=tuple(self._buffers),  # an empty buffer is not saved
             resume_path=latest,
         )
+        self.resumed = False
 
     def restore(self, *, map_location: Any = None) -> bool:
         """Load the newest checkpoint into the components (the RNG states last); ``False``
         when there is none."""
-        return self._runner.restore(map_location=map_location)
+        self.resumed = self._runner.restore(map_location=map_location)
+        return self.resumed
 
     def restore_rng(self) -> None:
         """Load the checkpoint's global RNG states again: called once everything is built, so

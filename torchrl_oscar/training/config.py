@@ -10,15 +10,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 
+from torchrl_oscar.agents.sac import PRECISIONS
 from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.envs.model_env import ON_LIMITS
 from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
 from torchrl_oscar.tasks import TASK_NAMES
 
-__all__ = ["ALGO_NAMES", "CONF_DIR", "ConfigError", "compose", "model_kind", "validate"]
+__all__ = [
+    "ALGO_NAMES",
+    "CONF_DIR",
+    "ConfigError",
+    "compose",
+    "model_kind",
+    "seed_configs",
+    "seed_tag",
+    "seeds_of",
+    "validate",
+]
 
 ALGO_NAMES = ("oscar", "sindy_sac", "sac")
 MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none"}
@@ -50,9 +62,47 @@ def _run_dir_or_default(resume, default):
     return default if resume is None or str(resume) == "auto" else resume
 
 
+def seed_tag(seed) -> str:
+    """``seed3`` for one seed, ``seeds0-4`` for consecutive seeds, ``seeds1_5_9`` otherwise
+    (the default run folder's name)."""
+    if isinstance(seed, int):
+        return f"seed{seed}"
+    seeds = [int(s) for s in seed]
+    if len(seeds) > 1 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"seeds{seeds[0]}-{seeds[-1]}"
+    return "seeds" + "_".join(str(s) for s in seeds)
+
+
 if not OmegaConf.has_resolver("oscar_run_dir"):
     # ``run_dir`` defaults to a fresh folder, or to the run being resumed.
     OmegaConf.register_new_resolver("oscar_run_dir", _run_dir_or_default)
+if not OmegaConf.has_resolver("oscar_seed_tag"):
+    OmegaConf.register_new_resolver("oscar_seed_tag", seed_tag)
+
+
+def seeds_of(cfg: DictConfig) -> list[int]:
+    """The seeds a config trains: ``seed=3`` → ``[3]``; ``seed=[0,1,2]`` → K seeds in one
+    process."""
+    seed = cfg.seed
+    return [int(seed)] if isinstance(seed, int) else [int(s) for s in seed]
+
+
+def seed_configs(cfg: DictConfig) -> list[DictConfig]:
+    """One single-seed config per seed of ``cfg``: ``seed`` set (so ``${seed}`` resolves per
+    seed, e.g. the noise seed) and, for a list of seeds, ``run_dir=<run_dir>/seed<k>``: each
+    seed's folder holds exactly what a single-seed run writes."""
+    if isinstance(cfg.seed, int):
+        return [cfg]
+    out = []
+    for seed in seeds_of(cfg):
+        one = cfg.copy()
+        with open_dict(one):
+            one.seed = seed
+            one.run_dir = str(Path(str(cfg.run_dir)) / f"seed{seed}")
+            if one.resume is not None and str(one.resume) != "auto":
+                one.resume = one.run_dir
+        out.append(one)
+    return out
 
 
 class ConfigError(ValueError):
@@ -102,7 +152,11 @@ def validate(cfg: DictConfig) -> None:
     kind = model_kind(cfg)
     if cfg.algo.model_in_state and kind == "none":
         _fail("algo.model_in_state", True, "needs a model (algo oscar or sindy_sac)")
-    _check_noise(cfg)
+    _check_seeds(cfg)
+    for one in seed_configs(cfg):
+        _check_noise(one)
+    if cfg.get("precision", "fp32") not in PRECISIONS:
+        _fail("precision", cfg.precision, f"allowed: {', '.join(PRECISIONS)}")
     _positive_int(cfg, "episodes")
     _positive_int(cfg, "threads")
     _positive_int(cfg, "checkpoint_every")
@@ -160,6 +214,20 @@ def validate(cfg: DictConfig) -> None:
     stop = cfg.stop_at_return
     if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
         _fail("stop_at_return", stop, "must be null or a finite number")
+
+
+def _check_seeds(cfg: DictConfig) -> None:
+    """``seed``: an int >= 0, or a non-empty list of distinct ints >= 0 (K seeds, one process)."""
+    seed = cfg.seed
+    values = [seed] if not isinstance(seed, ListConfig | list | tuple) else list(seed)
+    ok = bool(values) and all(isinstance(v, int) and not isinstance(v, bool) for v in values)
+    if not ok or min(values) < 0 or len(set(values)) != len(values):
+        _fail(
+            "seed",
+            OmegaConf.to_container(seed) if isinstance(seed, ListConfig) else seed,
+            "must be an integer >= 0 or a list of distinct ones (seed=[0,1,2] trains the "
+            "seeds in one process; seed='range(3)' with --multirun launches one job each)",
+        )
 
 
 def _check_noise(cfg: DictConfig) -> None:

@@ -22,10 +22,11 @@ from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from tensordict import TensorDictBase
 from torchrl.checkpoint import StopOnSignal
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -47,12 +48,13 @@ from torchrl_oscar.training.checkpointing import (
     resume_requested,
     run_config,
 )
-from torchrl_oscar.training.config import ConfigError, model_kind, validate
+from torchrl_oscar.training.config import ConfigError, model_kind, seed_configs, validate
 from torchrl_oscar.training.factories import (
     REAL_KEYS,
     Components,
+    SeedGroup,
     make_collector,
-    make_components,
+    make_seed_group,
 )
 from torchrl_oscar.training.loggers import is_wandb, logger_state, make_logger
 
@@ -91,213 +93,338 @@ class PhaseTimer:
         return {f"time/{k}": v for k, v in self.seconds.items()}
 
 
-def run(cfg: DictConfig) -> RunSummary:
+@dataclass
+class _Seed:
+    """One seed's side of a run: its components, files, logger, checkpoint and counters."""
+
+    cfg: DictConfig
+    c: Components
+    run_dir: Path
+    state: dict
+    checkpoint: RunCheckpoint
+    results: ResultsWriter | None = None
+    logger: Any = None
+    collectors: dict = field(default_factory=dict)
+    iterators: dict = field(default_factory=dict)
+    summary: RunSummary | None = None
+    started: float = 0.0
+    #: this seed has finished (solved, or all episodes done) and sits out the updates
+    finished: bool = False
+    #: this round's episode (set while the round runs)
+    episode: int = 0
+    metrics: dict = field(default_factory=dict)
+    episode_data: TensorDictBase | None = None
+
+
+def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     """Train the run a composed config describes (see :func:`torchrl_oscar.training.compose`).
+
+    ``seed=3`` trains one seed in ``run_dir``; ``seed=[0,1,2]`` trains K seeds in this one
+    process, each writing ``run_dir/seed<k>/`` exactly as a single-seed run writes its folder,
+    with their actors and critics updated as one batched SAC step and one ``[K, b]`` imagined
+    batch. Returns the run's :class:`RunSummary` (a list of them for a list of seeds).
 
     A SIGTERM or SIGINT (e.g. a Slurm pre-emption) lets the current episode finish, writes a
     checkpoint and returns with :attr:`RunSummary.stopped_by` set; ``resume=<run_dir>``
     continues the run from there.
     """
     validate(cfg)
+    with open_dict(cfg):
+        cfg.run_dir = str(cfg.run_dir)  # resolve ${now} once for every seed
+    cfgs = seed_configs(cfg)
+    resumes = [_resume_state(one) for one in cfgs]
+    if all(r == "done" for r in resumes):
+        summaries = [RunSummary(run_dir=Path(str(one.run_dir))) for one in cfgs]
+        return summaries if len(cfgs) > 1 or not isinstance(cfg.seed, int) else summaries[0]
+    torch.set_num_threads(int(cfg.threads))
+    task = get_task(cfg.env.name)
+    group = make_seed_group(cfgs, task)
+    torch.manual_seed(cfgs[0].seed)
+    np.random.seed(cfgs[0].seed)
+    seeds = [
+        _start_seed(one, c, task, resume)
+        for one, c, resume in zip(cfgs, group.seeds, resumes, strict=True)
+    ]
+    algo = cfg.algo
+    model_based = model_kind(cfg) != "none"
+    for seed in seeds:  # last, so the continuation draws exactly what the original would
+        if not seed.finished and seed.checkpoint.resumed:
+            seed.checkpoint.restore_rng()
+    learner = group.learner
+    first = min((s.state["episode"] for s in seeds if not s.finished), default=cfg.episodes)
+    bar = tqdm(
+        range(first, cfg.episodes),
+        initial=first,
+        total=cfg.episodes,
+        disable=not cfg.progress,
+        desc=f"{task.name}/{algo.name}" + (f" ×{len(seeds)} seeds" if len(seeds) > 1 else ""),
+    )
+    with StopOnSignal() as stop:
+        for _ in bar:
+            active = [s for s in seeds if not s.finished]
+            if not active:
+                break
+            timers = {id(s): PhaseTimer() for s in active}
+            for s in active:
+                s.episode = s.state["episode"]
+            # 1. one real episode per seed (SAC also learns here, once per real step)
+            _collect_episodes(active, seeds, group, cfg, timers)
+            if model_based:
+                # 2. the model on held-out data, the ball (Algorithm 2, lines 3–7 and 12–13)
+                first_fits = {}
+                for s in active:
+                    with timers[id(s)]("model"):
+                        first_fits[id(s)] = _update_model(s, cfg)
+                # 3. imagination with SAC updates, all seeds in one batch (lines 17–31)
+                n_steps = {
+                    id(s): _n_imagined(cfg, s.episode_data.shape[0]) if s.c.sindy.is_fitted else 0
+                    for s in active
+                }
+                started = time.perf_counter()
+                imagined = _imagine(group, seeds, cfg, [n_steps.get(id(s), 0) for s in seeds])
+                shared = time.perf_counter() - started
+                for s in active:
+                    if n_steps[id(s)]:
+                        timers[id(s)].seconds["imagine"] += shared
+                        s.metrics.update(imagined[s.c.slot])
+                # 4. refit on all real data (line 32)
+                for s in active:
+                    if s.c.sindy.is_fitted and n_steps[id(s)] and not first_fits[id(s)]:
+                        with timers[id(s)]("refit"):
+                            _fit_on_all_real_data(s.c)
+                            _write_equations(s, s.episode)
+                    if s.c.sindy.is_fitted:
+                        s.metrics.update(_model_metrics(s.c))
+            for s, losses in zip(seeds, learner.pop_metrics(), strict=True):
+                if not s.finished:
+                    s.metrics.update(losses)
+            # 5. evaluation, logging, results, checkpoint
+            for s in active:
+                _finish_episode(s, cfg, timers[id(s)], stop.requested)
+            returns = [s.summary.returns[-1] for s in active]
+            bar.set_postfix(ret=f"{np.mean(returns):.1f}", steps=active[0].state["env_steps"])
+            if stop.requested:
+                for s in seeds:
+                    s.summary.stopped_by = stop.signal_name
+                break
+    bar.close()
+    for s in seeds:
+        _close_seed(s)
+    summaries = [s.summary for s in seeds]
+    return summaries if not isinstance(cfg.seed, int) else summaries[0]
+
+
+# ----------------------------------------------------------------------------- phases
+def _resume_state(cfg: DictConfig) -> str | None:
+    """``"resume"``, ``"done"`` (a sweep rerun over a finished job) or ``None`` (fresh)."""
     run_dir = Path(str(cfg.run_dir))
-    resume = resume_requested(cfg.resume, run_dir)
-    if resume:
+    if resume_requested(cfg.resume, run_dir):
         check_same_run(run_dir / "config.yaml", cfg)
         saved_state = RunCheckpoint.saved_run_state(run_dir)
-        if saved_state["episode"] >= cfg.episodes:  # a sweep rerun over finished jobs
+        solved = saved_state.get("finished") and cfg.stop_at_return is not None
+        if saved_state["episode"] >= cfg.episodes or solved:  # solved: with the bar still on
             print(
                 f"{run_dir}: all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
             )
-            return RunSummary(run_dir=run_dir)
-    elif latest_checkpoint(run_dir) is not None:
+            return "done"
+        return "resume"
+    if latest_checkpoint(run_dir) is not None:
         raise ConfigError(
             f"run_dir={str(run_dir)!r} already holds a run's checkpoint: continue it with "
             f"resume={run_dir} (or resume=auto), or choose another run_dir"
         )
-    torch.set_num_threads(int(cfg.threads))
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    task = get_task(cfg.env.name)
-    c = make_components(cfg, task)
-    algo = cfg.algo
-    model_based = model_kind(cfg) != "none"
+    return None
 
+
+def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) -> _Seed:
+    """Restore (on resume) and open one seed's files, logger and collectors."""
+    run_dir = Path(str(cfg.run_dir))
     state: dict = {
         "episode": 0,
         "env_steps": 0,
         "wall_s": 0.0,
         "sindy_input_names": None,
         "logger": {},
+        "finished": False,
     }
-    checkpoint = RunCheckpoint(run_dir, c, state, every=cfg.checkpoint_every)
+    seed = _Seed(
+        cfg=cfg,
+        c=c,
+        run_dir=run_dir,
+        state=state,
+        checkpoint=RunCheckpoint(run_dir, c, state, every=cfg.checkpoint_every),
+        summary=RunSummary(run_dir=run_dir),
+    )
+    if resume == "done":
+        seed.finished = True
+        return seed
     resumed_after = None
     if resume:
         # tensors load onto the devices they were saved from and are copied into the live
-        # objects (a resume may change `device`); the RNG states are drawn again below
-        checkpoint.restore()
+        # objects (a resume may change `device`); the RNG states are drawn again later
+        seed.checkpoint.restore()
         resumed_after = state["episode"]
         if c.sindy is not None:
             c.sindy.input_names = state["sindy_input_names"]
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
-    results = ResultsWriter(
+    seed.results = ResultsWriter(
         run_dir,
         _metadata(cfg, task, run_dir, resumed_after=resumed_after),
         resume_after=resumed_after,
     )
     _keep_equations_up_to(run_dir, resumed_after)
-    logger = make_logger(
+    seed.logger = make_logger(
         cfg, run_dir, resume_step=state["env_steps"] if resume else None, saved=state["logger"]
     )
-    if logger is not None and not resume:
-        logger.log_hparams(run_config(cfg))
-    collectors = {"random": make_collector(c.env, None), "policy": make_collector(c.env, c.policy)}
-    iterators = {k: iter(v) for k, v in collectors.items()}
-    summary = RunSummary(run_dir=run_dir)
-    started = time.perf_counter() - state["wall_s"]
-    if resume:  # last, so the continuation draws exactly what the original would
-        checkpoint.restore_rng()
-
-    bar = tqdm(
-        range(state["episode"], cfg.episodes),
-        initial=state["episode"],
-        total=cfg.episodes,
-        disable=not cfg.progress,
-        desc=f"{task.name}/{algo.name}",
-    )
-    with StopOnSignal() as stop:
-        for episode in bar:
-            timer = PhaseTimer()
-            metrics: dict[str, float] = {}
-            warmup = episode < algo.warmup_episodes
-
-            # 1. one real episode (SAC also learns here, once per real step)
-            with timer("collect"):
-                kind = "random" if warmup else "policy"
-                c.env.set_seed(cfg.seed * 100_003 + episode)
-                collectors[kind].reset()
-                episode_data, sac_metrics = _collect_episode(iterators[kind], c, cfg, warmup)
-            metrics.update(sac_metrics)
-            episode_return = float(episode_data["next", "reward"].sum())
-            state["env_steps"] += episode_data.shape[0]
-            metrics.update({"train/return": episode_return, "train/length": episode_data.shape[0]})
-
-            if model_based:
-                # 2. the model on held-out data, the ball (Algorithm 2, lines 3–7 and 12–13)
-                with timer("model"):
-                    obs, action, nxt = _transitions(episode_data)
-                    if c.sindy.is_fitted:
-                        metrics.update(_one_step_error(c.sindy, obs, action, nxt))
-                        c.ball.update(_features(c, obs, action), c.sindy.predict(obs, action))
-                    first_fit = not c.sindy.is_fitted and episode + 1 >= algo.warmup_episodes
-                    if first_fit:
-                        all_obs, all_action, _ = _fit_on_all_real_data(c)
-                        c.ball.update(
-                            _features(c, all_obs, all_action), c.sindy.predict(all_obs, all_action)
-                        )
-                        _write_equations(run_dir, episode, c, logger, state["env_steps"])
-                # 3. imagination with SAC updates (lines 17–31)
-                if c.sindy.is_fitted:
-                    with timer("imagine"):
-                        metrics.update(_imagine(c, cfg, _n_imagined(cfg, episode_data.shape[0])))
-                    # 4. refit on all real data (line 32)
-                    if not first_fit:
-                        with timer("refit"):
-                            _fit_on_all_real_data(c)
-                            _write_equations(run_dir, episode, c, logger, state["env_steps"])
-                    metrics.update(_model_metrics(c))
-
-            # 5. evaluation, logging, results, checkpoint
-            eval_return = None
-            if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
-                with timer("eval"):
-                    eval_return = _evaluate(c, cfg, episode)
-                metrics["eval/return"] = eval_return
-            state["episode"] = episode + 1
-            state["wall_s"] = time.perf_counter() - started
-            metrics.update(timer.metrics())
-            results.write(
-                {
-                    "episode": episode + 1,
-                    "env_steps": state["env_steps"],
-                    "return": episode_return,
-                    "length": episode_data.shape[0],
-                    "wall_s": round(state["wall_s"], 3),
-                    "eval_return": "" if eval_return is None else eval_return,
-                }
-            )
-            if logger is not None:
-                logger.log_metrics(metrics, step=state["env_steps"])
-            summary.returns.append(episode_return)
-            summary.last_metrics = metrics
-            if not summary.first_losses:
-                summary.first_losses = {k: v for k, v in metrics.items() if k.startswith("loss/")}
-            bar.set_postfix(ret=f"{episode_return:.1f}", steps=state["env_steps"])
-            best = max(episode_return, -np.inf if eval_return is None else eval_return)
-            solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
-            last = solved or state["episode"] == cfg.episodes or stop.requested
-            if c.sindy is not None:
-                state["sindy_input_names"] = c.sindy.input_names
-            state["logger"] = logger_state(logger)
-            with timer("checkpoint"):
-                checkpoint.save(state["episode"], force=last)
-            if solved or stop.requested:
-                summary.stopped_by = stop.signal_name
-                break
-    bar.close()
-    results.close()
-    for collector in collectors.values():
-        collector.shutdown()
-    _close(logger)
-    return summary
+    if seed.logger is not None and not resume:
+        seed.logger.log_hparams(run_config(cfg))
+    seed.collectors = {
+        "random": make_collector(c.env, None),
+        "policy": make_collector(c.env, c.policy),
+    }
+    seed.iterators = {k: iter(v) for k, v in seed.collectors.items()}
+    seed.started = time.perf_counter() - state["wall_s"]
+    return seed
 
 
-# ----------------------------------------------------------------------------- phases
-def _collect_episode(
-    frames: Iterator[TensorDictBase], c: Components, cfg: DictConfig, warmup: bool
-) -> tuple[TensorDictBase, dict[str, float]]:
-    """Step the collector until the episode ends; SAC updates once per real step."""
-    steps, losses = [], defaultdict(list)
-    updates = 0 if warmup else cfg.algo.updates_per_real_step
-    while True:
-        frame = next(frames).reshape(-1)
-        c.real_buffer.extend(frame.select(*REAL_KEYS))
-        steps.append(frame)
-        if updates and len(c.real_buffer) >= cfg.algo.batch_size:
-            for _ in range(updates):
-                for k, v in c.learner.update(c.real_buffer.sample(cfg.algo.batch_size)).items():
-                    losses[k].append(v)
-        if bool(frame["next", "done"].any()):
-            break
-    return torch.cat(steps), {k: float(np.mean(v)) for k, v in losses.items()}
-
-
-def _imagine(c: Components, cfg: DictConfig, n_steps: int) -> dict[str, float]:
-    """``n_steps`` imagined steps of ``b`` envs, one SAC update after each."""
-    if n_steps == 0:
-        return {}
-    losses = defaultdict(list)
-    rewards, dones = [], []
-    td = c.model_env.reset()
-    for _ in range(n_steps):
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            td = c.policy(td)
-        transition, td = c.model_env.step_and_maybe_reset(td)
-        rewards.append(transition["next", "reward"].mean())
-        dones.append(transition["next", "done"].float().mean())
-        if c.imagined_buffer is None:  # OSCAR: the imagined batch is consumed directly
-            batch = transition
-        else:  # SINDy-SAC: store, then train from the imagined buffer
-            c.imagined_buffer.extend(transition.select(*REAL_KEYS))
-            if len(c.imagined_buffer) < cfg.algo.batch_size:
+def _collect_episodes(
+    active: list[_Seed], seeds: list[_Seed], group: SeedGroup, cfg: DictConfig, timers: dict
+) -> None:
+    """One real episode per active seed, stepped side by side; SAC updates once per real
+    step, all seeds in one batched update (a seed whose episode has ended sits it out)."""
+    algo = cfg.algo
+    running = []
+    for s in active:
+        s.metrics = {}
+        warmup = s.episode < algo.warmup_episodes
+        kind = "random" if warmup else "policy"
+        s.c.env.set_seed(s.cfg.seed * 100_003 + s.episode)
+        s.collectors[kind].reset()
+        running.append((s, s.iterators[kind], [] if warmup else None))
+    steps: dict[int, list] = {id(s): [] for s in active}
+    updates = algo.updates_per_real_step
+    going = {id(s) for s in active}
+    while going:
+        stepping = [s for s in active if id(s) in going]
+        for s, frames, _ in running:
+            if id(s) not in going:
                 continue
-            batch = c.imagined_buffer.sample(cfg.algo.batch_size)
-        for k, v in c.learner.update(batch).items():
-            losses[k].append(v)
-    out = {k: float(np.mean(v)) for k, v in losses.items()}
-    out["imagined/mean_reward"] = float(torch.stack(rewards).mean())
-    out["imagined/done_fraction"] = float(torch.stack(dones).mean())
-    out["imagined/steps"] = float(n_steps)
+            with timers[id(s)]("collect"):
+                frame = next(frames).reshape(-1)
+                s.c.real_buffer.extend(frame.select(*REAL_KEYS))
+                steps[id(s)].append(frame)
+                if bool(frame["next", "done"].any()):
+                    going.discard(id(s))
+        learning = [
+            s
+            for s in stepping
+            if updates
+            and s.episode >= algo.warmup_episodes
+            and len(s.c.real_buffer) >= algo.batch_size
+        ]
+        if learning:
+            started = time.perf_counter()
+            mask = torch.zeros(len(seeds), dtype=torch.bool)
+            mask[[s.c.slot for s in learning]] = True
+            mask = mask.to(group.learner.log_alpha.device)
+            for _ in range(updates):
+                batch = torch.stack([_sample(s, seeds, learning, algo.batch_size) for s in seeds])
+                group.learner.update(batch, active=None if len(learning) == len(seeds) else mask)
+            shared = time.perf_counter() - started
+            for s in learning:
+                timers[id(s)].seconds["collect"] += shared
+    for s in active:
+        s.episode_data = torch.cat(steps[id(s)])
+        data = s.episode_data
+        s.state["env_steps"] += data.shape[0]
+        s.metrics.update(
+            {"train/return": float(data["next", "reward"].sum()), "train/length": data.shape[0]}
+        )
+
+
+def _sample(s: _Seed, seeds: list[_Seed], learning: list[_Seed], n: int) -> TensorDictBase:
+    """A batch from seed ``s``'s real buffer; a seed sitting the update out lends a batch
+    from a learning seed (same shapes; its update is masked out)."""
+    source = s if s in learning else learning[0]
+    return source.c.real_buffer.sample(n).select(*REAL_KEYS)
+
+
+def _update_model(s: _Seed, cfg: DictConfig) -> bool:
+    """Measure the model on the new episode, feed the ball; fit after the warm-up. Returns
+    whether this was the first fit (its data already fed the ball)."""
+    c = s.c
+    obs, action, nxt = _transitions(s.episode_data)
+    if c.sindy.is_fitted:
+        s.metrics.update(_one_step_error(c.sindy, obs, action, nxt))
+        c.ball.update(_features(c, obs, action), c.sindy.predict(obs, action))
+    first_fit = not c.sindy.is_fitted and s.episode + 1 >= cfg.algo.warmup_episodes
+    if first_fit:
+        all_obs, all_action, _ = _fit_on_all_real_data(c)
+        c.ball.update(_features(c, all_obs, all_action), c.sindy.predict(all_obs, all_action))
+        _write_equations(s, s.episode)
+    return first_fit
+
+
+def _imagine(
+    group: SeedGroup, seeds: list[_Seed], cfg: DictConfig, n_steps: list[int]
+) -> list[dict[str, float]]:
+    """``n_steps[k]`` imagined steps of seed ``k``'s ``b`` envs, one SAC update after each;
+    all seeds step as one ``[K, b]`` batch and a seed past its count sits the updates out.
+    Which seeds update is decided on the host; the losses and the imagined rewards stay on
+    the device until the end."""
+    total = max(n_steps)
+    out: list[dict[str, float]] = [{} for _ in seeds]
+    if total == 0:
+        return out
+    device = group.learner.log_alpha.device
+    k = len(seeds)
+    reward_sum = torch.zeros(k, device=device)
+    done_sum = torch.zeros(k, device=device)
+    masks: dict[tuple[bool, ...], torch.Tensor | None] = {}
+
+    def mask_of(flags: tuple[bool, ...]) -> torch.Tensor | None:
+        if flags not in masks:
+            masks[flags] = None if all(flags) else torch.tensor(flags, device=device)
+        return masks[flags]
+
+    env, batch_size = group.model_env, cfg.algo.batch_size if "batch_size" in cfg.algo else None
+    buffers = [s.c.imagined_buffer for s in seeds]
+    td = env.reset()
+    for step in range(total):
+        stepping = tuple(n > step for n in n_steps)
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            td = group.imagine_policy(td)
+        transition, td = env.step_and_maybe_reset(td)
+        weight = mask_of(stepping)
+        reward = transition["next", "reward"].flatten(1).mean(1)
+        done = transition["next", "done"].flatten(1).float().mean(1)
+        reward_sum += reward if weight is None else reward * weight
+        done_sum += done if weight is None else done * weight
+        if buffers[0] is None:  # OSCAR: the imagined batch is consumed directly
+            group.learner.update(transition, active=weight)
+            continue
+        # SINDy-SAC: store, then train from the imagined buffers
+        for slot, buffer in enumerate(buffers):
+            if stepping[slot]:
+                buffer.extend(transition[slot].select(*REAL_KEYS))
+        ready = tuple(f and len(b) >= batch_size for f, b in zip(stepping, buffers, strict=True))
+        if not any(ready):
+            continue
+        lender = buffers[ready.index(True)]  # a seed that sits out trains on a borrowed batch
+        batch = torch.stack(
+            [(b if r else lender).sample(batch_size) for b, r in zip(buffers, ready, strict=True)]
+        )
+        group.learner.update(batch, active=mask_of(ready))
+    counts = torch.tensor(n_steps, device=device).clamp_min(1)
+    rewards, dones = (reward_sum / counts).tolist(), (done_sum / counts).tolist()
+    for slot, n in enumerate(n_steps):
+        if n:
+            out[slot] = {
+                "imagined/mean_reward": rewards[slot],
+                "imagined/done_fraction": dones[slot],
+                "imagined/steps": float(n),
+            }
     return out
 
 
@@ -313,6 +440,54 @@ def _evaluate(c: Components, cfg: DictConfig, episode: int) -> float:
             )
         returns.append(float(td["next", "reward"].sum()))
     return float(np.mean(returns))
+
+
+def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer, stopping: bool) -> None:
+    """Evaluate, log, write the results row and the checkpoint of one seed's episode."""
+    algo, episode, metrics = cfg.algo, s.episode, s.metrics
+    data = s.episode_data
+    episode_return = metrics["train/return"]
+    eval_return = None
+    if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
+        with timer("eval"):
+            eval_return = _evaluate(s.c, s.cfg, episode)
+        metrics["eval/return"] = eval_return
+    s.state["episode"] = episode + 1
+    s.state["wall_s"] = time.perf_counter() - s.started
+    metrics.update(timer.metrics())
+    s.results.write(
+        {
+            "episode": episode + 1,
+            "env_steps": s.state["env_steps"],
+            "return": episode_return,
+            "length": data.shape[0],
+            "wall_s": round(s.state["wall_s"], 3),
+            "eval_return": "" if eval_return is None else eval_return,
+        }
+    )
+    if s.logger is not None:
+        s.logger.log_metrics(metrics, step=s.state["env_steps"])
+    s.summary.returns.append(episode_return)
+    s.summary.last_metrics = metrics
+    if not s.summary.first_losses:
+        s.summary.first_losses = {k: v for k, v in metrics.items() if k.startswith("loss/")}
+    best = max(episode_return, -np.inf if eval_return is None else eval_return)
+    solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
+    s.finished = solved or s.state["episode"] == cfg.episodes
+    s.state["finished"] = solved
+    if s.c.sindy is not None:
+        s.state["sindy_input_names"] = s.c.sindy.input_names
+    s.state["logger"] = logger_state(s.logger)
+    with timer("checkpoint"):
+        s.checkpoint.save(s.state["episode"], force=s.finished or stopping)
+
+
+def _close_seed(s: _Seed) -> None:
+    if s.results is not None:
+        s.results.close()
+    for collector in s.collectors.values():
+        collector.shutdown()
+    _close(s.logger)
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -370,11 +545,12 @@ def _keep_equations_up_to(run_dir: Path, episode: int | None) -> None:
     write_text_atomically(path, "".join(b + "\n\n" for b in kept))
 
 
-def _write_equations(run_dir: Path, episode: int, c: Components, logger, env_steps: int) -> None:
+def _write_equations(s: _Seed, episode: int) -> None:
+    c, logger, env_steps = s.c, s.logger, s.state["env_steps"]
     names = list(c.task.observation_names) + [f"a{i}" for i in range(c.task.action_dim)]
     c.sindy.input_names = names
     lines = c.sindy.equations(precision=4)
-    with (run_dir / "equations.txt").open("a") as f:
+    with (s.run_dir / "equations.txt").open("a") as f:
         f.write(f"# episode {episode + 1}, env steps {env_steps}, fit {int(c.sindy.n_fits)}\n")
         f.write("\n".join(lines) + "\n\n")
     if is_wandb(logger):

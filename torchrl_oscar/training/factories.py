@@ -5,6 +5,7 @@ Dimensions always come from the environments' specs, never from YAML.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -24,9 +25,11 @@ from torchrl_oscar.training.config import ConfigError, model_kind
 
 __all__ = [
     "Components",
+    "SeedGroup",
     "make_collector",
     "make_components",
     "make_replay_buffer",
+    "make_seed_group",
 ]
 
 #: what a real transition keeps in the replay buffer (the model entries are derived)
@@ -43,21 +46,41 @@ REAL_KEYS = (
 
 @dataclass
 class Components:
-    """The objects one run is made of (see :func:`make_components`)."""
+    """The objects one seed's run is made of (see :func:`make_seed_group`).
+
+    ``learner`` and ``model_env`` are shared by the seeds trained in one process: this seed
+    is slot ``slot`` of their leading ``[K]`` dim.
+    """
 
     task: Task
     env: EnvBase
     eval_env: EnvBase
     actor: ProbabilisticActor  # trains on s ‖ W (or s)
-    policy: ProbabilisticActor  # acts on s ‖ W_acting (or s)
+    policy: ProbabilisticActor  # acts on s ‖ W_acting (or s) in the real envs
     learner: SACLearner
     real_buffer: TensorDictReplayBuffer
+    slot: int = 0
     library: FeatureLibrary | None = None
     sindy: SINDyDynamics | None = None
     ball: ConfidenceBall | None = None
     sampler: ModelSampler | None = None
     model_env: OscarModelEnv | None = None
     imagined_buffer: TensorDictReplayBuffer | None = None
+
+
+@dataclass
+class SeedGroup:
+    """K seeds of one config trained in one process (K = 1: a single-seed run).
+
+    Each seed has its own envs, replay buffers, SINDy model, ball and sampler
+    (:attr:`seeds`); the K actors and critics are one :class:`SACLearner`, and the imagined
+    batch is one ``[K, b]`` model env whose row ``k`` samples from seed ``k``'s ball.
+    """
+
+    seeds: list[Components]
+    learner: SACLearner
+    imagine_policy: ProbabilisticActor  # the K actors on [K, b] imagined states
+    model_env: OscarModelEnv | None = None
 
 
 def make_replay_buffer(capacity: int, batch_size: int | None = None) -> TensorDictReplayBuffer:
@@ -90,7 +113,61 @@ def make_library(cfg: DictConfig, task: Task) -> FeatureLibrary:
 
 
 def make_components(cfg: DictConfig, task: Task) -> Components:
-    """Build envs, the model stack (for model-based algos), networks, SAC and buffers."""
+    """One seed's run (``cfg.seed`` an int): :func:`make_seed_group` with K = 1."""
+    return make_seed_group([cfg], task).seeds[0]
+
+
+def make_seed_group(cfgs: Sequence[DictConfig], task: Task) -> SeedGroup:
+    """Build K seeds' envs, model stacks, networks and buffers, one SAC learner for all of
+    them and, for model-based algos, one ``[K, b]`` model env. ``cfgs[k]`` is seed ``k``'s
+    config (:func:`torchrl_oscar.training.config.seed_configs`); each seed's networks are
+    initialised under ``torch.manual_seed(seed)``, as a single-seed run's are."""
+    parts = []
+    for cfg in cfgs:
+        torch.manual_seed(int(cfg.seed))
+        parts.append(_seed_parts(cfg, task))
+    cfg = cfgs[0]
+    algo = cfg.algo
+    sac = OmegaConf.to_container(algo.sac, resolve=True)
+    learner = SACLearner(
+        [p["actor"] for p in parts],
+        [p["critic"] for p in parts],
+        precision=str(cfg.get("precision", "fp32")),
+        seeds=[int(one.seed) for one in cfgs],
+        **sac,
+    )
+    model_env = None
+    if parts[0]["sampler"] is not None:
+        model_env = OscarModelEnv(
+            task,
+            [p["sampler"] for p in parts],
+            [ReplayBufferStartStates(p["real_buffer"]) for p in parts],
+            batch_size=algo.imagined_batch,
+            library=parts[0]["library"],
+            resample=algo.model_env.resample,
+            acting_model=algo.model_env.acting_model,
+            on_limits=algo.model_env.on_limits,
+            clamp_physics=algo.model_env.clamp_physics,
+            device=cfg.device,
+        )
+    seeds = []
+    for slot, p in enumerate(parts):
+        p.pop("critic")  # trained (with its twin and targets) inside the learner
+        seeds.append(Components(task=task, learner=learner, model_env=model_env, slot=slot, **p))
+    return SeedGroup(
+        seeds=seeds,
+        learner=learner,
+        imagine_policy=learner.policy(_acting_keys(cfg)),
+        model_env=model_env,
+    )
+
+
+def _acting_keys(cfg: DictConfig) -> list[str]:
+    return ["observation", "W_acting"] if cfg.algo.model_in_state else ["observation"]
+
+
+def _seed_parts(cfg: DictConfig, task: Task) -> dict:
+    """One seed's own objects: envs, buffers, SINDy, ball, sampler, actor, critic."""
     algo = cfg.algo
     noise = OmegaConf.select(cfg, "env.noise")  # transition noise; the eval env's seed + 10000
     eval_noise = noise and {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
@@ -104,7 +181,7 @@ def make_components(cfg: DictConfig, task: Task) -> Components:
         device=cfg.device,
         noise=eval_noise,
     )
-    library = sindy = ball = sampler = model_env = imagined = None
+    library = sindy = ball = sampler = imagined = None
     real_buffer = make_replay_buffer(algo.real_buffer_size)
     kind = model_kind(cfg)
     if kind != "none":
@@ -113,47 +190,33 @@ def make_components(cfg: DictConfig, task: Task) -> Components:
         ball = ConfidenceBall(library.n_features, task.obs_dim, ridge=algo.ball.ridge)
         scale = algo.ball.scale if kind == "ensemble" else 0.0  # SINDy-SAC: the centre only
         sampler = instantiate(algo.sampler)(ball, scale=scale, seed=cfg.seed + 1)
-        model_env = OscarModelEnv(
-            task,
-            sampler,
-            ReplayBufferStartStates(real_buffer),
-            batch_size=algo.imagined_batch,
-            library=library,
-            resample=algo.model_env.resample,
-            acting_model=algo.model_env.acting_model,
-            on_limits=algo.model_env.on_limits,
-            clamp_physics=algo.model_env.clamp_physics,
-            device=cfg.device,
-        )
         if kind == "center":
             imagined = make_replay_buffer(algo.imagined_buffer_size)
     if algo.model_in_state:
         env = env.append_transform(BallCenterTransform(ball))
         eval_env = eval_env.append_transform(BallCenterTransform(ball))
-        train_keys, acting_keys = ["observation", "W"], ["observation", "W_acting"]
+        train_keys = ["observation", "W"]
     else:
-        train_keys = acting_keys = ["observation"]
+        train_keys = ["observation"]
+    acting_keys = _acting_keys(cfg)
     obs_spec, action_spec = env.observation_spec_unbatched, env.action_spec_unbatched
     actor = instantiate(algo.network.actor)(obs_spec, action_spec, in_keys=train_keys)
     critic = instantiate(algo.network.critic)(obs_spec, action_spec, in_keys=train_keys)
     _check_networks_run(env, actor, critic)
     policy = with_in_keys(actor, acting_keys) if acting_keys != train_keys else actor
-    learner = SACLearner(actor, critic, **OmegaConf.to_container(algo.sac, resolve=True))
-    return Components(
-        task=task,
-        env=env,
-        eval_env=eval_env,
-        actor=actor,
-        policy=policy,
-        learner=learner,
-        real_buffer=real_buffer,
-        library=library,
-        sindy=sindy,
-        ball=ball,
-        sampler=sampler,
-        model_env=model_env,
-        imagined_buffer=imagined,
-    )
+    return {
+        "env": env,
+        "eval_env": eval_env,
+        "actor": actor,
+        "critic": critic,
+        "policy": policy,
+        "real_buffer": real_buffer,
+        "library": library,
+        "sindy": sindy,
+        "ball": ball,
+        "sampler": sampler,
+        "imagined_buffer": imagined,
+    }
 
 
 def _check_networks_run(env: EnvBase, actor: ProbabilisticActor, critic: torch.nn.Module) -> None:

@@ -1,0 +1,117 @@
+"""K seeds of one config in one process (``seed=[0,1,2]``): each seed's folder is a
+single-seed run's folder, resume continues all of them, and bad seed lists fail early."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+from training_utils import tiny
+
+from torchrl_oscar.results import read_run
+from torchrl_oscar.training import ConfigError, compose, run
+from torchrl_oscar.training.checkpointing import latest_checkpoint
+
+
+def _rows(run_dir: Path) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in read_run(run_dir)[1]]
+
+
+def _files(run_dir: Path) -> set[str]:
+    """What a run folder holds, the logger's folder named without its seed."""
+    return {p.name.replace(f"seed{read_run(run_dir)[0].seed}", "seedN") for p in run_dir.iterdir()}
+
+
+@pytest.mark.parametrize("algo", ["oscar", "sindy_sac", "sac"])
+def test_each_seed_writes_what_a_single_seed_run_writes(algo, tmp_path) -> None:
+    env = "acrobot"  # episodes of different lengths: seeds finish their episodes apart
+    single = tmp_path / "single"
+    run(compose(tiny(algo, env, single, "seed=1")))
+    summaries = run(compose(tiny(algo, env, tmp_path / "batched", "seed=[0,1,2]")))
+    assert [s.run_dir.name for s in summaries] == ["seed0", "seed1", "seed2"]
+    for k, summary in enumerate(summaries):
+        folder = tmp_path / "batched" / f"seed{k}"
+        meta, rows = read_run(folder)
+        assert (meta.env, meta.algo, meta.seed) == (env, algo, k)
+        assert [int(r["episode"]) for r in rows] == [1, 2]
+        assert _files(folder) == _files(single)
+        saved = OmegaConf.load(folder / "config.yaml")
+        assert (saved.seed, saved.run_dir) == (k, str(folder))
+        assert latest_checkpoint(folder) is not None
+        assert {"loss/actor", "loss/qvalue"} <= set(summary.last_metrics)
+    # the seeds are not copies of one another
+    assert summaries[0].last_metrics["loss/qvalue"] != summaries[1].last_metrics["loss/qvalue"]
+
+
+def test_seeds_networks_start_as_in_their_single_seed_runs(tmp_path) -> None:
+    """Seed k's actor and critic are initialised under its own seed: the first update's
+    losses of seed 1 in a K-run do not depend on which other seeds share the process."""
+    a = run(compose(tiny("oscar", "mountaincar", tmp_path / "a", "seed=[1,2]", "episodes=1")))
+    b = run(compose(tiny("oscar", "mountaincar", tmp_path / "b", "seed=[1,5]", "episodes=1")))
+    assert a[0].returns == b[0].returns  # the warm-up episode: seed 1's own env and RNG use
+
+
+@pytest.mark.parametrize("algo", ["oscar", "sac"])
+def test_a_k_seed_run_resumes_exactly_like_an_uninterrupted_one(algo, tmp_path) -> None:
+    seeds = "seed=[0,3]"
+    straight = run(compose(tiny(algo, "acrobot", tmp_path / "straight", seeds, "episodes=4")))
+    split = tmp_path / "split"
+    run(compose(tiny(algo, "acrobot", split, seeds, "episodes=2")))
+    resumed = run(compose(tiny(algo, "acrobot", split, seeds, "episodes=4", f"resume={split}")))
+    for k, (s, r) in enumerate(zip(straight, resumed, strict=True)):
+        assert r.returns == s.returns[2:], k
+        assert r.last_metrics["loss/qvalue"] == s.last_metrics["loss/qvalue"]
+        seed = (0, 3)[k]
+        assert _rows(split / f"seed{seed}") == _rows(tmp_path / "straight" / f"seed{seed}")
+        assert [x["after_episode"] for x in read_run(split / f"seed{seed}")[0].resumes] == [2]
+
+
+def test_a_seed_that_reaches_stop_at_return_stops_and_the_others_go_on(tmp_path) -> None:
+    """Seeds stop one by one: a solved seed writes no more rows while the rest continue."""
+    seeds = "seed=[0,1,2,3]"
+    no_eval = "algo.eval_episodes=0"  # only training returns count
+    free = run(compose(tiny("sac", "mountaincar", tmp_path / "free", seeds, "episodes=3", no_eval)))
+    first = sorted(s.returns[0] for s in free)
+    threshold = (first[1] + first[2]) / 2  # two seeds' first episodes reach it, two do not
+    stopped = run(
+        compose(
+            tiny(
+                "sac",
+                "mountaincar",
+                tmp_path / "stop",
+                seeds,
+                "episodes=3",
+                no_eval,
+                f"stop_at_return={threshold}",
+            )
+        )
+    )
+    for f, s in zip(free, stopped, strict=True):
+        assert s.returns[0] == f.returns[0]  # nothing before the first check changed
+        assert len(read_run(s.run_dir)[1]) == len(s.returns)
+        assert all(r < threshold for r in s.returns[:-1])  # it went on while unsolved
+        assert len(s.returns) == 3 or s.returns[-1] >= threshold  # and stopped once solved
+    counts = sorted(len(s.returns) for s in stopped)
+    assert counts[:2] == [1, 1] and counts[2] > 1  # the others went on past the first two
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("seed=[0,0]", "distinct"),
+        ("seed=[]", "list of distinct"),
+        ("seed=[-1,2]", ">= 0"),
+        ("precision=fp16", "allowed: fp32, bf16"),
+    ],
+)
+def test_bad_seed_lists_and_precisions_fail_before_training(override, message, tmp_path) -> None:
+    with pytest.raises(ConfigError, match=message):
+        run(compose(tiny("oscar", "mountaincar", tmp_path, override)))
+    assert not any(tmp_path.iterdir())
+
+
+def test_default_run_folder_names_the_seeds() -> None:
+    cfg = compose(["seed=[0,1,2]"])
+    assert "_seeds0-2_" in str(cfg.run_dir)
+    assert "_seed4_" in str(compose(["seed=4"]).run_dir)
