@@ -1,12 +1,23 @@
-"""Training benchmarks: the full OSCAR imagined step against a bare SAC update, and the wall
-time of one real MountainCar episode with the paper's config (λ 0.1, b 512, N_m 5000).
+"""Training benchmarks: what one imagined OSCAR step costs per seed, K seeds in one process.
+
+- ``oscar_step_over_sac_update_ratio``: the full imagined step (act, model env, SAC update) over
+  the bare SAC update, K = 1, same precision;
+- ``per_seed_step_speedup_k10_{fp32,bf16}_vs_k1_fp32``: the full step per seed with K = 10
+  seeds batched against one seed in fp32 (MountainCar, b = 512, the paper's networks);
+- ``sac_update_speedup_k1_fp32_vs_torchrl_sacloss``: our K = 1 update against TorchRL's
+  ``SACLoss`` + ``SoftUpdate`` + ``torch.optim.Adam`` update on the same batch (the
+  implementation before K-seed batching);
+- ``mountaincar_episode_per_seed_speedup_k5``: real MountainCar episodes, 5 seeds in one process
+  against one seed, same config (``--episode-steps`` imagined steps, default 1000 of the
+  paper's 5000, so the script ends in minutes).
 
 Run: ``python benchmarks/bench_training.py`` (one thread; prints tables, updates results.json).
-The episode timing runs the real training loop for two episodes (a few minutes).
+All ratios come from timings interleaved in this one process.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -19,82 +30,243 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _common import print_table, record, save_records, set_threads
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+warnings.filterwarnings("ignore", category=UserWarning)
 
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
+from torchrl.objectives import SACLoss, SoftUpdate  # noqa: E402
 
 from torchrl_oscar import get_task  # noqa: E402
 from torchrl_oscar.results import read_run  # noqa: E402
 from torchrl_oscar.training import compose, run  # noqa: E402
-from torchrl_oscar.training.factories import REAL_KEYS, make_components  # noqa: E402
+from torchrl_oscar.training.config import seed_configs  # noqa: E402
+from torchrl_oscar.training.factories import REAL_KEYS, make_seed_group  # noqa: E402
 
-STEPS = 60
-
-
-def _components():
-    cfg = compose(["env=mountaincar", "algo=oscar"])
-    c = make_components(cfg, get_task("mountaincar"))
-    data = c.env.rollout(999, break_when_any_done=False)
-    c.real_buffer.extend(data.select(*REAL_KEYS))
-    obs, act, nxt = data["observation"], data["action"], data["next", "observation"]
-    c.sindy.fit(obs, act, nxt)
-    c.ball.update(c.library(torch.cat([obs, act], -1).double()), c.sindy.predict(obs, act))
-    return c
+STEPS = 20
 
 
-def bench_step_ratio(threads: int) -> list[dict]:
-    c = _components()
-    td = c.model_env.reset()
+DEVICE = "cpu"
+
+
+def _group(k: int, precision: str, compiled: bool = False):
+    """K MountainCar seeds after one random episode each: SINDy fitted, ball fed."""
+    seeds = ",".join(str(s) for s in range(k))
+    cfg = compose(
+        [
+            f"device={DEVICE}",
+            "env=mountaincar",
+            "algo=oscar",
+            f"seed=[{seeds}]",
+            f"precision={precision}",
+            f"compile={str(compiled).lower()}",
+            "run_dir=unused",
+        ]
+    )
+    group = make_seed_group(seed_configs(cfg), get_task("mountaincar"))
+    for c in group.seeds:
+        data = c.env.rollout(999, break_when_any_done=False)
+        c.real_buffer.extend(data.select(*REAL_KEYS))
+        obs, act, nxt = data["observation"], data["action"], data["next", "observation"]
+        c.sindy.fit(obs, act, nxt)
+        c.ball.update(c.library(torch.cat([obs, act], -1).double()), c.sindy.predict(obs, act))
+    return group
+
+
+def _steppers(group):
+    """(full imagined step, bare update on a fixed imagined batch) for a seed group."""
+    state = {"td": group.model_env.reset()}
 
     def full_step():
-        nonlocal td
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            td = c.policy(td)
-        transition, td = c.model_env.step_and_maybe_reset(td)
-        c.learner.update(transition)
+            td = group.imagine_policy(state["td"])
+        transition, state["td"] = group.model_env.step_and_maybe_reset(td)
+        group.learner.update(transition)
 
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        batch = c.model_env.step(c.policy(c.model_env.reset()))
+        batch = group.model_env.step(group.imagine_policy(group.model_env.reset()))
 
     def bare_update():
-        c.learner.update(batch)
+        group.learner.update(batch)
 
-    rows, timings = [], {}
-    for _ in range(3):  # interleave rounds so drift hits both equally
-        for name, fn in (("bare SACLoss update", bare_update), ("full OSCAR step", full_step)):
-            fn()
+    return full_step, bare_update, batch
+
+
+def _torchrl_update(group, batch):
+    """TorchRL's own single-seed SAC update (``SACLoss`` + ``SoftUpdate`` + Adam) on seed 0."""
+    c = group.seeds[0]
+    critic = group.learner.critic_members[0]
+    from torchrl.modules import ValueOperator
+
+    loss = SACLoss(
+        actor_network=c.actor,
+        qvalue_network=ValueOperator(critic, in_keys=group.learner.critic_in_keys),
+        num_qvalue_nets=2,
+        loss_function="l2",
+        delay_actor=False,
+        delay_qvalue=True,
+    )
+    loss.make_value_estimator(gamma=0.99)
+    updater = SoftUpdate(loss, tau=0.005)
+    optimizer = torch.optim.Adam(loss.parameters(), lr=3e-4)
+    one = batch[0]
+
+    def update():
+        out = loss(one.clone())
+        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        optimizer.zero_grad()
+        total.backward()
+        optimizer.step()
+        updater.step()
+        {k: float(v) for k, v in out.items()}  # what the previous learner read per update
+
+    return update
+
+
+def _time(fns: dict, rounds: int = 3) -> dict[str, float]:
+    """Best of ``rounds`` interleaved rounds of ``STEPS`` calls: drift hits every entry."""
+    timings: dict[str, list[float]] = {}
+    for fn in fns.values():
+        for _ in range(3):
+            fn()  # warm-up (and compilation)
+    for _ in range(rounds):
+        for name, fn in fns.items():
             start = time.perf_counter()
             for _ in range(STEPS):
                 fn()
             timings.setdefault(name, []).append((time.perf_counter() - start) / STEPS)
-    bare, full = min(timings["bare SACLoss update"]), min(timings["full OSCAR step"])
-    rows = [["bare SACLoss update", bare * 1e3, 1.0], ["full OSCAR step", full * 1e3, full / bare]]
+    return {name: min(ts) for name, ts in timings.items()}
+
+
+def bench_steps(threads: int) -> list[dict]:
+    groups = {
+        ("fp32", 1, False): _group(1, "fp32"),
+        ("fp32", 10, False): _group(10, "fp32"),
+        ("bf16", 10, False): _group(10, "bf16"),
+        ("bf16", 10, True): _group(10, "bf16", compiled=True),
+        ("bf16", 1, False): _group(1, "bf16"),
+    }
+    fns, k_of = {}, {}
+    for (precision, k, compiled), group in groups.items():
+        full, bare, batch = _steppers(group)
+        tag = f"K={k} {precision}" + (" compiled" if compiled else "")
+        fns[f"{tag} full step"], k_of[f"{tag} full step"] = full, k
+        if k == 1:
+            fns[f"{tag} bare update"], k_of[f"{tag} bare update"] = bare, k
+        if (precision, k) == ("fp32", 1):
+            fns["K=1 fp32 TorchRL SACLoss update"] = _torchrl_update(group, batch)
+            k_of["K=1 fp32 TorchRL SACLoss update"] = 1
+    t = _time(fns)
+    base = t["K=1 fp32 full step"]
+    rows = [
+        [name, k_of[name], t[name] * 1e3, t[name] / k_of[name] * 1e3, base / (t[name] / k_of[name])]
+        for name in fns
+    ]
     print_table(
-        f"Imagined step at b = 512, MountainCar, paper networks ({threads} thread)",
-        ["what", "ms / step", "ratio"],
+        f"Imagined step per seed, MountainCar, b = 512, paper networks, {threads} thread",
+        ["what", "K", "ms / call", "ms / seed", "per-seed speed-up vs K=1 fp32 full step"],
         rows,
     )
-    return [record("oscar_step_over_sac_update_ratio", full / bare, "x", threads)]
+    per_seed = {name: t[name] / k_of[name] for name in fns}
+    return [
+        record(
+            "oscar_step_over_sac_update_ratio",
+            t["K=1 fp32 full step"] / t["K=1 fp32 bare update"],
+            "x",
+            threads,
+        ),
+        record(
+            "oscar_step_over_sac_update_ratio_bf16",
+            t["K=1 bf16 full step"] / t["K=1 bf16 bare update"],
+            "x",
+            threads,
+        ),
+        record(
+            "per_seed_step_speedup_k10_fp32_vs_k1_fp32",
+            base / per_seed["K=10 fp32 full step"],
+            "x",
+            threads,
+        ),
+        record(
+            "per_seed_step_speedup_k10_bf16_vs_k1_fp32",
+            base / per_seed["K=10 bf16 full step"],
+            "x",
+            threads,
+        ),
+        record(
+            "per_seed_step_speedup_k10_bf16_compiled_vs_k1_fp32",
+            base / per_seed["K=10 bf16 compiled full step"],
+            "x",
+            threads,
+        ),
+        record(
+            "sac_update_speedup_k1_fp32_vs_torchrl_sacloss",
+            t["K=1 fp32 TorchRL SACLoss update"] / t["K=1 fp32 bare update"],
+            "x",
+            threads,
+        ),
+        record(
+            "per_seed_step_speedup_k10_bf16_compiled_vs_torchrl_sacloss_update",
+            t["K=1 fp32 TorchRL SACLoss update"] / per_seed["K=10 bf16 compiled full step"],
+            "x",
+            threads,
+        ),
+    ]
 
 
-def bench_episode(threads: int) -> list[dict]:
-    with tempfile.TemporaryDirectory() as tmp:
-        overrides = ["env=mountaincar", "algo=oscar", "episodes=2", "progress=false"]
-        cfg = compose([*overrides, f"run_dir={tmp}", f"threads={threads}", "logger=none"])
-        run(cfg)
-        _, rows = read_run(tmp)
-    second = rows[1]["wall_s"] - rows[0]["wall_s"]
+def bench_episodes(threads: int, imagined_steps: int, precision: str) -> list[dict]:
+    """Two real episodes (warm-up, then one with imagination) of 1 seed and of 5 seeds."""
+    walls = {}
+    for seeds in ("[0]", "[0,1,2,3,4]"):
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = compose(
+                [
+                    f"device={DEVICE}",
+                    "env=mountaincar",
+                    "algo=oscar",
+                    "episodes=2",
+                    "progress=false",
+                    "logger=none",
+                    f"seed={seeds}",
+                    f"run_dir={tmp}",
+                    f"threads={threads}",
+                    f"precision={precision}",
+                    f"algo.imagined_steps={imagined_steps}",
+                ]
+            )
+            start = time.perf_counter()
+            run(cfg)
+            walls[seeds] = time.perf_counter() - start
+            lengths = [int(read_run(p)[1][1]["length"]) for p in sorted(Path(tmp).iterdir())]
+        print(f"  seed={seeds}: {walls[seeds]:.1f} s for 2 episodes (lengths {lengths})")
+    speedup = walls["[0]"] / (walls["[0,1,2,3,4]"] / 5)
     print_table(
-        f"One real MountainCar episode, paper config (λ 0.1, b 512, N_m 5000), {threads} thread",
-        ["episode", "env steps", "wall s"],
-        [[1, int(rows[0]["length"]), rows[0]["wall_s"]], [2, int(rows[1]["length"]), second]],
+        f"Two real MountainCar episodes (N_m = {imagined_steps}, {precision}), {threads} thread",
+        ["seeds in the process", "wall s", "wall s / seed", "per-seed speed-up"],
+        [
+            [1, walls["[0]"], walls["[0]"], 1.0],
+            [5, walls["[0,1,2,3,4]"], walls["[0,1,2,3,4]"] / 5, speedup],
+        ],
     )
-    return [record("mountaincar_episode_wall_s", second, "s", threads)]
+    return [record(f"mountaincar_episode_per_seed_speedup_k5_{precision}", speedup, "x", threads)]
 
 
-def main() -> list[dict]:
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--episode-steps", type=int, default=1000, help="N_m of the episode benchmark"
+    )
+    parser.add_argument("--skip-episodes", action="store_true", help="only the per-step tables")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (benchmarks/gpu_check.sh)")
+    parser.add_argument("--no-save", action="store_true", help="do not update results.json")
+    args = parser.parse_args(argv)
+    global DEVICE
+    DEVICE = args.device
     threads = set_threads(1)
-    records = bench_step_ratio(threads) + bench_episode(threads)
-    save_records(records)
+    records = bench_steps(threads)
+    if not args.skip_episodes:
+        for precision in ("fp32", "bf16"):
+            records += bench_episodes(threads, args.episode_steps, precision)
+    if not args.no_save:
+        save_records(records)
     return records
 
 

@@ -14,6 +14,7 @@ episodes: 100              # real episodes (the paper's budget is set per task i
 device: cpu
 threads: 1                 # torch.set_num_threads
 precision: fp32            # fp32 | bf16: the networks compute in bfloat16 (fp32 master weights)
+compile: false             # torch.compile the stacked networks (faster with bf16; seconds to compile)
 run_dir: ${oscar_run_dir:${resume},runs/${env.name}_${algo.name}_${oscar_seed_tag:${seed}}_${now:%Y%m%d_%H%M%S}}
 resume: null               # a run_dir to continue from its checkpoint; auto: continue run_dir if it has one
 checkpoint_every: 10       # episodes between checkpoints (one is always written at the end)

@@ -70,8 +70,11 @@ def main() -> None:
     done = rollout["next", "done"].float().mean()
     print(f"imagined rollout {tuple(rollout.batch_size)}: done fraction {float(done):.3f}")
 
-    learner = SACLearner(actor, critic, critic_lr=1e-3)
-    losses = learner.update(rollout[:, -1])
+    # one learner trains K seeds' actors and critics at once; here K = 1, so the batch gets
+    # a leading seed dim of 1
+    learner = SACLearner([actor], [critic], critic_lr=1e-3)
+    learner.update(rollout[:, -1].unsqueeze(0))
+    (losses,) = learner.pop_metrics()
     print("one SAC update on the last imagined batch:", {k: round(v, 4) for k, v in losses.items()})
 
 

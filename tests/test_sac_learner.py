@@ -82,6 +82,7 @@ def _reference_losses(learner: SACLearner, actors, critics, **kw) -> list[SACLos
     return out
 
 
+@pytest.mark.filterwarnings("ignore:No target network updater")
 @pytest.mark.parametrize("k", [1, 3])
 @pytest.mark.parametrize(
     "options",

@@ -36,15 +36,17 @@ METRICS = ("loss/actor", "loss/qvalue", "loss/alpha", "loss/alpha_value", "loss/
 
 
 class _StackedPolicyNet(nn.Module):
-    """``inputs [K, ...] -> (loc, scale)``: K policy bodies stacked, the shared log-std head."""
+    """``inputs [K, ...] -> (loc, scale)``: K policy bodies stacked, the shared log-std head;
+    the bodies compute in ``dtype`` (the learner's precision)."""
 
-    def __init__(self, body: StackedMLP, head: nn.Module) -> None:
+    def __init__(self, body: StackedMLP, head: nn.Module, dtype: torch.dtype) -> None:
         super().__init__()
         self.body = body
         self.head = head
+        self.dtype = dtype
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.head(self.body(*inputs))
+        return self.head(self.body(*inputs, dtype=self.dtype))
 
 
 def _reinitialised_copy(net: FlatConcatMLP) -> FlatConcatMLP:
@@ -80,6 +82,9 @@ class SACLearner:
         precision: ``"fp32"``, or ``"bf16"``: the networks compute in bfloat16 (on CPUs with
             AMX / AVX-512-bf16 and on GPUs, about twice as fast); parameters, gradients,
             optimiser state, log-probabilities and losses stay fp32.
+        compile: ``torch.compile`` the stacked networks (fuses their layer norms, activations
+            and casts; measured 1.5x faster with ``bf16`` on this project's CPU, no faster with
+            ``fp32``, see ``benchmarks/bench_training.py``); costs seconds of compilation.
         seeds: the seeds' numbers: seed ``k``'s second critic is initialised under
             ``torch.manual_seed(seeds[k])``, so it does not depend on the other seeds
             (default: drawn from the global RNG in turn).
@@ -100,6 +105,7 @@ class SACLearner:
         loss_function: str = "l2",
         precision: Precision = "fp32",
         seeds: Sequence[int] | None = None,
+        compile: bool = False,
     ) -> None:
         if isinstance(actors, nn.Module) or isinstance(critics, nn.Module):
             raise TypeError("SACLearner takes a list of actors and a list of critics, one per seed")
@@ -161,6 +167,10 @@ class SACLearner:
         self.target_critic = StackedMLP(self.target_members)
         for p in self.target_critic.parameters():
             p.requires_grad_(False)
+        self.compiled = bool(compile)
+        if self.compiled:
+            for net in (self.actor, self.critic, self.target_critic):
+                net.compile(dynamic=False)
         device = self.actor.weights[0].device
         self.log_alpha = torch.full(
             (k,), math.log(alpha_init), device=device, requires_grad=not self.fixed_alpha
@@ -179,8 +189,8 @@ class SACLearner:
     def policy(self, in_keys: Sequence[str] | None = None) -> ProbabilisticActor:
         """The K actors as one TorchRL actor on ``[K, ...]`` tensordicts (imagination), reading
         ``in_keys`` (default: the actors' own, e.g. ``["observation", "W_acting"]`` to act on
-        ``m′``); it computes with the very tensors this learner trains."""
-        net = _StackedPolicyNet(self.actor, self.actor_head)
+        ``m′``); it computes with the very tensors this learner trains, in its precision."""
+        net = _StackedPolicyNet(self.actor, self.actor_head, self.compute_dtype)
         keys = self.actor_in_keys if in_keys is None else list(in_keys)
         module = TensorDictModule(net, in_keys=keys, out_keys=["loc", "scale"])
         return ProbabilisticActor(

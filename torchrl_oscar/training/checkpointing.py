@@ -48,6 +48,7 @@ RESUMABLE_CHANGES = (
     "device",
     "logger",
     "stop_at_return",
+    "compile",
 )
 
 

@@ -157,6 +157,8 @@ def validate(cfg: DictConfig) -> None:
         _check_noise(one)
     if cfg.get("precision", "fp32") not in PRECISIONS:
         _fail("precision", cfg.precision, f"allowed: {', '.join(PRECISIONS)}")
+    if not isinstance(cfg.get("compile", False), bool):
+        _fail("compile", cfg.compile, "must be true or false")
     _positive_int(cfg, "episodes")
     _positive_int(cfg, "threads")
     _positive_int(cfg, "checkpoint_every")

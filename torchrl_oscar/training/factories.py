@@ -83,9 +83,14 @@ class SeedGroup:
     model_env: OscarModelEnv | None = None
 
 
-def make_replay_buffer(capacity: int, batch_size: int | None = None) -> TensorDictReplayBuffer:
-    """A ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` (sizes itself from the data)."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(int(capacity)), batch_size=batch_size)
+def make_replay_buffer(
+    capacity: int, batch_size: int | None = None, device: torch.device | str = "cpu"
+) -> TensorDictReplayBuffer:
+    """A ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` (sizes itself from the data)
+    on ``device``, so SAC's batches are sampled where the networks are."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(int(capacity), device=device), batch_size=batch_size
+    )
 
 
 def make_collector(env: EnvBase, policy: ProbabilisticActor | None) -> Collector:
@@ -134,6 +139,7 @@ def make_seed_group(cfgs: Sequence[DictConfig], task: Task) -> SeedGroup:
         [p["critic"] for p in parts],
         precision=str(cfg.get("precision", "fp32")),
         seeds=[int(one.seed) for one in cfgs],
+        compile=bool(cfg.get("compile", False)),
         **sac,
     )
     model_env = None
@@ -167,8 +173,10 @@ def _acting_keys(cfg: DictConfig) -> list[str]:
 
 
 def _seed_parts(cfg: DictConfig, task: Task) -> dict:
-    """One seed's own objects: envs, buffers, SINDy, ball, sampler, actor, critic."""
+    """One seed's own objects: envs, buffers, SINDy, ball, sampler, actor, critic, all on
+    ``cfg.device`` (SINDy's fits run in numpy and copy their coefficients back)."""
     algo = cfg.algo
+    device = torch.device(str(cfg.device))
     noise = OmegaConf.select(cfg, "env.noise")  # transition noise; the eval env's seed + 10000
     eval_noise = noise and {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
     env = make_env(
@@ -182,16 +190,17 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
         noise=eval_noise,
     )
     library = sindy = ball = sampler = imagined = None
-    real_buffer = make_replay_buffer(algo.real_buffer_size)
+    real_buffer = make_replay_buffer(algo.real_buffer_size, device=device)
     kind = model_kind(cfg)
     if kind != "none":
-        library = make_library(cfg, task)
+        library = make_library(cfg, task).to(device)
         sindy = instantiate(algo.sindy)(library=library, n_states=task.obs_dim, seed=cfg.seed)
-        ball = ConfidenceBall(library.n_features, task.obs_dim, ridge=algo.ball.ridge)
+        sindy = sindy.to(device)
+        ball = ConfidenceBall(library.n_features, task.obs_dim, ridge=algo.ball.ridge).to(device)
         scale = algo.ball.scale if kind == "ensemble" else 0.0  # SINDy-SAC: the centre only
         sampler = instantiate(algo.sampler)(ball, scale=scale, seed=cfg.seed + 1)
         if kind == "center":
-            imagined = make_replay_buffer(algo.imagined_buffer_size)
+            imagined = make_replay_buffer(algo.imagined_buffer_size, device=device)
     if algo.model_in_state:
         env = env.append_transform(BallCenterTransform(ball))
         eval_env = eval_env.append_transform(BallCenterTransform(ball))
@@ -200,8 +209,9 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
         train_keys = ["observation"]
     acting_keys = _acting_keys(cfg)
     obs_spec, action_spec = env.observation_spec_unbatched, env.action_spec_unbatched
-    actor = instantiate(algo.network.actor)(obs_spec, action_spec, in_keys=train_keys)
+    actor = instantiate(algo.network.actor)(obs_spec, action_spec, in_keys=train_keys).to(device)
     critic = instantiate(algo.network.critic)(obs_spec, action_spec, in_keys=train_keys)
+    critic = critic.to(device)
     _check_networks_run(env, actor, critic)
     policy = with_in_keys(actor, acting_keys) if acting_keys != train_keys else actor
     return {
