@@ -115,3 +115,47 @@ def test_default_run_folder_names_the_seeds() -> None:
     cfg = compose(["seed=[0,1,2]"])
     assert "_seeds0-2_" in str(cfg.run_dir)
     assert "_seed4_" in str(compose(["seed=4"]).run_dir)
+
+
+def _shorten_seed(monkeypatch, slot: int, max_steps: int) -> list:
+    """Build the K-run as usual, then cap seed ``slot``'s real episodes at ``max_steps`` (its
+    StepCounter), so the seeds' episodes end at different steps; returns the built groups."""
+    from torchrl.envs import StepCounter
+
+    import torchrl_oscar.training.dyna as dyna
+
+    built, factory = [], dyna.make_seed_group
+
+    def shortened(cfgs, task):
+        group = factory(cfgs, task)
+        env = group.seeds[slot].env
+        counters = [t for t in env.transform if isinstance(t, StepCounter)]
+        assert counters, "swing-up's time limit is a StepCounter"
+        counters[0].max_steps = max_steps
+        built.append(group)
+        return group
+
+    monkeypatch.setattr(dyna, "make_seed_group", shortened)
+    return built
+
+
+@pytest.mark.parametrize("algo", ["sac", "oscar"])
+def test_seeds_whose_episodes_end_early_sit_out_exactly_their_missing_updates(
+    algo, tmp_path, monkeypatch
+) -> None:
+    """Seed 1's episodes are 45 steps, seed 0's 60. SAC updates once per real step of each
+    seed's own episodes (after the warm-up); OSCAR imagines N_m = 0.5 x each seed's own
+    episode length. Each seed's update count is its own, not the longest seed's."""
+    built = _shorten_seed(monkeypatch, slot=1, max_steps=45)  # >= 41 transitions to fit
+    extra = ["seed=[0,1]", "episodes=3"]
+    if algo == "oscar":
+        extra += ["algo.imagined_steps=null", "algo.imagined_steps_per_real_step=0.5"]
+    summaries = run(compose(tiny(algo, "swingup", tmp_path, *extra)))
+    learner = built[0].learner
+    lengths = [[int(r["length"]) for r in read_run(s.run_dir)[1]] for s in summaries]
+    assert lengths == [[60, 60, 60], [45, 45, 45]]
+    if algo == "sac":
+        expected = [sum(ls[1:]) for ls in lengths]  # warm-up episode 1 has no updates
+    else:
+        expected = [sum(round(0.5 * n) for n in ls) for ls in lengths]  # from the first fit
+    assert learner.updates == expected
