@@ -159,3 +159,18 @@ def test_seeds_whose_episodes_end_early_sit_out_exactly_their_missing_updates(
     else:
         expected = [sum(round(0.5 * n) for n in ls) for ls in lengths]  # from the first fit
     assert learner.updates == expected
+
+
+def test_each_seed_gets_its_own_wandb_run(tmp_path) -> None:
+    """W&B in one process holds one run per seed (``reinit="create_new"``): each seed's
+    folder has its own offline run, with its own id, its metrics and its own config."""
+    run(compose(tiny("sac", "mountaincar", tmp_path, "seed=[0,1]", "logger=wandb")))
+    ids = []
+    for k in (0, 1):
+        (offline,) = sorted((tmp_path / f"seed{k}" / "wandb").glob("offline-run-*"))
+        (record,) = offline.glob("run-*.wandb")
+        ids.append(record.stem)
+        blob = record.read_bytes()
+        assert b"train/return" in blob and b"loss/qvalue" in blob
+        assert str(tmp_path / f"seed{k}").encode() in blob  # its config's run_dir
+    assert ids[0] != ids[1]

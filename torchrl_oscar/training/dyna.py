@@ -1,5 +1,9 @@
 """The Dyna loop of OSCAR (Algorithm 2), SINDy-SAC and SAC — one function, top to bottom.
 
+It trains K >= 1 seeds of one config side by side (``seed=[0,1,2]``; a single seed is K = 1):
+each phase below runs for every seed, with the SAC updates of all seeds batched into one
+(:class:`~torchrl_oscar.agents.SACLearner`) and the imagined envs one ``[K, b]`` batch.
+
 Per real episode:
 
 1. collect one real episode with TorchRL's ``Collector`` (random policy for the warm-up

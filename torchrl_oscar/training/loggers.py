@@ -89,6 +89,8 @@ def make_logger(
     exp_name = f"{cfg.env.name}_{cfg.algo.name}_seed{cfg.seed}"
     run_dir.mkdir(parents=True, exist_ok=True)
     extra: dict[str, Any] = {}
+    if _is(target, "WandbLogger"):
+        extra["reinit"] = "create_new"  # K seeds in one process: one W&B run each
     if resume_step is not None:
         if _is(target, "CSVLogger"):
             _cut_csv_scalars(run_dir / exp_name / "scalars", resume_step)
