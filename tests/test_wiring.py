@@ -373,3 +373,45 @@ def test_a_user_sampler_draws_every_imagined_model(tmp_path) -> None:
     for transition in _imagine(c, steps=2):
         for key in ("W", "W_acting", ("next", "W"), ("next", "W_acting")):
             assert torch.equal(transition[key], centre.expand_as(transition[key])), key
+
+
+# ------------------------------------------------------------------ critic diagnostics
+def test_discounted_returns_are_the_brute_force_sums() -> None:
+    rewards = torch.tensor([1.0, -2.0, 0.5, 3.0])
+    gamma = 0.9
+    expected = [sum(gamma**i * float(r) for i, r in enumerate(rewards[t:])) for t in range(4)]
+    torch.testing.assert_close(dyna.discounted_returns(rewards, gamma).tolist(), expected)
+
+
+def test_the_logged_critic_diagnostics_are_q_and_returns_of_the_real_episode(
+    tmp_path, monkeypatch
+) -> None:
+    """``critic/q_real`` is the mean of min(Q1, Q2) of this seed's critics on the real episode
+    just collected (computed before the episode's updates), ``critic/mc_return`` the mean
+    discounted return from each of its states."""
+    built = _capture_components(monkeypatch)
+    captured = {}
+    original = dyna._critic_on_real_episode
+
+    def spy(learner, slot, data, gamma):
+        out = original(learner, slot, data, gamma)
+        pair = learner.critic_members[2 * slot : 2 * slot + 2]
+        inputs = [data.get(k) for k in learner.critic_in_keys]
+        with torch.no_grad():
+            q = torch.minimum(pair[0](*inputs), pair[1](*inputs)).squeeze(-1)
+        captured["q"], captured["rewards"], captured["gamma"] = q, data["next", "reward"], gamma
+        return out
+
+    monkeypatch.setattr(dyna, "_critic_on_real_episode", spy)
+    summary = run(compose(_overrides("oscar", "mountaincar", tmp_path, "episodes=2")))
+    metrics = summary.last_metrics
+    assert built and metrics["critic/q_real"] == pytest.approx(float(captured["q"].mean()))
+    rewards = captured["rewards"].reshape(-1).double()
+    returns = [
+        sum(captured["gamma"] ** i * float(r) for i, r in enumerate(rewards[t:]))
+        for t in range(len(rewards))
+    ]
+    assert metrics["critic/mc_return"] == pytest.approx(sum(returns) / len(returns), rel=1e-6)
+    assert metrics["critic/q_bias"] == pytest.approx(
+        metrics["critic/q_real"] - metrics["critic/mc_return"], rel=1e-6, abs=1e-9
+    )

@@ -280,6 +280,15 @@ class SACLearner:
             "entropy": -log_prob.mean(dims),
         }
 
+    @torch.no_grad()
+    def q_values(self, slot: int, batch: TensorDictBase) -> torch.Tensor:
+        """Seed ``slot``'s clipped double-Q ``min(Q1, Q2)(s, a)`` on a batch of its own
+        transitions (no seed dim), in fp32: e.g. the real episode, against its Monte-Carlo
+        returns (the loop logs both, ``critic/*``)."""
+        pair = self.critic_members[2 * slot : 2 * slot + 2]
+        inputs = [batch.get(key) for key in self.critic_in_keys]
+        return torch.minimum(*(net(*inputs).squeeze(-1) for net in pair))
+
     # ----------------------------------------------------------------- update
     def update(self, batch: TensorDictBase, active: torch.Tensor | None = None) -> None:
         """One SAC step for every seed in ``active`` (bool ``[K]``, default all), on ``batch``

@@ -345,6 +345,7 @@ def _collect_episodes(
         s.metrics.update(
             {"train/return": float(data["next", "reward"].sum()), "train/length": data.shape[0]}
         )
+        s.metrics.update(_critic_on_real_episode(group.learner, s.c.slot, data, algo.sac.gamma))
 
 
 def _sample(s: _Seed, seeds: list[_Seed], learning: list[_Seed], n: int) -> TensorDictBase:
@@ -495,6 +496,33 @@ def _close_seed(s: _Seed) -> None:
 
 
 # ---------------------------------------------------------------------------- helpers
+def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Monte-Carlo returns ``G_t = r_t + γ G_{t+1}`` of one episode, ``G_T = 0`` after its
+    last step (a truncated episode is not bootstrapped)."""
+    out = torch.empty_like(rewards, dtype=torch.float64)
+    running = 0.0
+    for t, r in zip(range(len(rewards) - 1, -1, -1), rewards.double().flip(0).tolist()):
+        running = r + gamma * running
+        out[t] = running
+    return out
+
+
+def _critic_on_real_episode(learner, slot: int, data: TensorDictBase, gamma: float) -> dict:
+    """The critic on the states and actions of the episode just collected, against the
+    discounted returns that followed them: ``critic/q_bias`` > 0 is overestimation (the
+    start of divergence), at the episode's own policy and, for OSCAR, ``W = Ŵ``."""
+    q = learner.q_values(slot, data).double()
+    returns = discounted_returns(data["next", "reward"].reshape(-1).cpu(), float(gamma))
+    returns = returns.to(q.device)
+    return {
+        "critic/q_real": float(q.mean()),
+        "critic/mc_return": float(returns.mean()),
+        "critic/q_bias": float((q - returns).mean()),
+        "critic/q_start": float(q[0]),
+        "critic/mc_return_start": float(returns[0]),
+    }
+
+
 def _n_imagined(cfg: DictConfig, episode_length: int) -> int:
     if cfg.algo.imagined_steps is not None:
         return int(cfg.algo.imagined_steps)
