@@ -499,12 +499,12 @@ def _close_seed(s: _Seed) -> None:
 def discounted_returns(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
     """Monte-Carlo returns ``G_t = r_t + γ G_{t+1}`` of one episode, ``G_T = 0`` after its
     last step (a truncated episode is not bootstrapped)."""
-    out = torch.empty_like(rewards, dtype=torch.float64)
+    values = rewards.double().tolist()
     running = 0.0
-    for t, r in zip(range(len(rewards) - 1, -1, -1), rewards.double().flip(0).tolist()):
-        running = r + gamma * running
-        out[t] = running
-    return out
+    for t in range(len(values) - 1, -1, -1):
+        running = values[t] + gamma * running
+        values[t] = running
+    return torch.tensor(values, dtype=torch.float64)
 
 
 def _critic_on_real_episode(learner, slot: int, data: TensorDictBase, gamma: float) -> dict:
