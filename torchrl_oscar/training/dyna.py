@@ -298,24 +298,21 @@ def _collect_episodes(
     """One real episode per active seed, stepped side by side; SAC updates once per real
     step, all seeds in one batched update (a seed whose episode has ended sits it out)."""
     algo = cfg.algo
-    running = []
+    frames = {}
     for s in active:
         s.metrics = {}
-        warmup = s.episode < algo.warmup_episodes
-        kind = "random" if warmup else "policy"
+        kind = "random" if s.episode < algo.warmup_episodes else "policy"
         s.c.env.set_seed(s.cfg.seed * 100_003 + s.episode)
         s.collectors[kind].reset()
-        running.append((s, s.iterators[kind], [] if warmup else None))
+        frames[id(s)] = s.iterators[kind]
     steps: dict[int, list] = {id(s): [] for s in active}
     updates = algo.updates_per_real_step
     going = {id(s) for s in active}
     while going:
         stepping = [s for s in active if id(s) in going]
-        for s, frames, _ in running:
-            if id(s) not in going:
-                continue
+        for s in stepping:
             with timers[id(s)]("collect"):
-                frame = next(frames).reshape(-1)
+                frame = next(frames[id(s)]).reshape(-1)
                 s.c.real_buffer.extend(frame.select(*REAL_KEYS))
                 steps[id(s)].append(frame)
                 if bool(frame["next", "done"].any()):
