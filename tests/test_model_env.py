@@ -269,3 +269,38 @@ def test_reaching_the_goal_is_terminal_with_the_goal_reward(on_limits) -> None:
     assert out["terminated"].squeeze(-1).tolist() == [True, False]
     assert not out["truncated"].any()
     torch.testing.assert_close(out["reward"].squeeze(-1), torch.tensor([100.0 - 0.025, -0.025]))
+
+
+# ------------------------------------------------------------------ K seeds
+def test_one_sampler_per_seed_gives_a_k_by_b_batch_whose_rows_use_their_own_seed() -> None:
+    """Row k of a ``[K, b]`` env draws every model from seed k's ball and starts from seed
+    k's states, at reset and after the partial resets of ``step_and_maybe_reset``."""
+    task = get_task("mountaincar")
+    balls, starts = [], []
+    for k in range(3):
+        _, ball, states = _ball("mountaincar", seed=k, noise=1e-3 * (k + 1))
+        balls.append(ball)
+        starts.append(TensorStartStates(states + 10.0 * k))  # far apart: tells seeds apart
+    samplers = [ModelSampler(ball, scale=0.0, seed=k) for k, ball in enumerate(balls)]
+    env = OscarModelEnv(task, samplers, starts, batch_size=5)
+    assert env.batch_size == torch.Size([3, 5])
+    check_env_specs(env, seed=0)
+    centres = [ball.center.to(torch.float32) for ball in balls]
+    td = env.reset()
+    for k in range(3):
+        assert torch.equal(td["W"][k], centres[k].expand(5, -1, -1))
+        own = starts[k].states
+        assert all(bool((own == row).all(-1).any()) for row in td["observation"][k])
+    for _ in range(4):  # reset rows refill from their own seed
+        td = env.rand_action(td)
+        transition, td = env.step_and_maybe_reset(td)
+        for k in range(3):
+            assert torch.equal(transition["next", "W"][k], centres[k].expand(5, -1, -1))
+            assert torch.equal(td["W_acting"][k], centres[k].expand(5, -1, -1))
+
+
+def test_a_seed_list_needs_one_start_state_source_per_sampler() -> None:
+    task, ball, states = _ball("mountaincar")
+    samplers = [ModelSampler(ball, scale=0.1, seed=k) for k in range(2)]
+    with pytest.raises(ValueError, match="one start-state source per sampler"):
+        OscarModelEnv(task, samplers, [TensorStartStates(states)], batch_size=4)
