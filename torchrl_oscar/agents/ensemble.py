@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from torchrl_oscar.agents.networks import FlatConcatMLP
+from torchrl_oscar.agents.networks import FlatConcatMLP, concat_flat
 
 __all__ = ["StackedMLP"]
 
@@ -107,11 +107,7 @@ class StackedMLP(nn.Module):
         def value(p: torch.Tensor) -> torch.Tensor:
             return (p.detach() if detach else p).to(compute)
 
-        flat = [
-            x.flatten(-k) if k > 1 else (x if k == 1 else x.unsqueeze(-1))
-            for x, k in zip(inputs, self.event_dims, strict=True)
-        ]
-        x = torch.cat(flat, dim=-1).to(compute)
+        x = concat_flat(inputs, self.event_dims).to(compute)
         if x.shape[0] != self.n_members:
             raise ValueError(
                 f"inputs lead with {x.shape[0]} members, the stack holds {self.n_members}"

@@ -58,11 +58,17 @@ class FlatConcatMLP(nn.Module):
         self.in_features = in_features
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        flat = [
-            x.flatten(-k) if k > 1 else (x if k == 1 else x.unsqueeze(-1))
-            for x, k in zip(inputs, self.event_dims, strict=True)
-        ]
-        return self.net(torch.cat(flat, dim=-1))
+        return self.net(concat_flat(inputs, self.event_dims))
+
+
+def concat_flat(inputs: Sequence[torch.Tensor], event_dims: Sequence[int]) -> torch.Tensor:
+    """The inputs, each flattened over its ``event_dims[i]`` trailing dims, concatenated:
+    ``s [..., p]`` and ``W [..., p, d]`` become ``s ‖ vec(W)`` ``[..., p + p·d]``."""
+    flat = [
+        x.flatten(-k) if k > 1 else (x if k == 1 else x.unsqueeze(-1))
+        for x, k in zip(inputs, event_dims, strict=True)
+    ]
+    return torch.cat(flat, dim=-1)
 
 
 class BoundedLogStdNormal(nn.Module):

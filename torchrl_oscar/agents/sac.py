@@ -361,6 +361,11 @@ class SeedLearnerState:
         self.learner = learner
         self.k = k
 
+    def _optimizer_rows(self) -> dict[str, slice]:
+        """This seed's rows in each optimiser's stacks (the critics hold two per seed)."""
+        one, pair = slice(self.k, self.k + 1), slice(2 * self.k, 2 * self.k + 2)
+        return {"actor": one, "critic": pair, "alpha": one}
+
     def _slices(self) -> dict[str, tuple[list[torch.Tensor], slice]]:
         k, lrn = self.k, self.learner
         pair = slice(2 * k, 2 * k + 2)
@@ -377,8 +382,7 @@ class SeedLearnerState:
             name: [t.detach()[rows].clone() for t in tensors]
             for name, (tensors, rows) in self._slices().items()
         }
-        rows = {"actor": slice(self.k, self.k + 1), "alpha": slice(self.k, self.k + 1)}
-        rows["critic"] = slice(2 * self.k, 2 * self.k + 2)
+        rows = self._optimizer_rows()
         out["optimizers"] = {n: o.seed_state(rows[n]) for n, o in lrn.optimizers.items()}
         out["updates"] = int(lrn._updates[self.k])
         out["precision"] = lrn.precision
@@ -390,8 +394,7 @@ class SeedLearnerState:
             for name, (tensors, rows) in self._slices().items():
                 for dst, src in zip(tensors, state[name], strict=True):
                     dst[rows].copy_(src)
-        rows = {"actor": slice(self.k, self.k + 1), "alpha": slice(self.k, self.k + 1)}
-        rows["critic"] = slice(2 * self.k, 2 * self.k + 2)
+        rows = self._optimizer_rows()
         for name, optimizer in lrn.optimizers.items():
             optimizer.load_seed_state(rows[name], state["optimizers"][name])
         lrn._updates[self.k] = int(state["updates"])

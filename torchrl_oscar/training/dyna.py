@@ -23,7 +23,7 @@ import contextlib
 import time
 import warnings
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -326,12 +326,12 @@ def _collect_episodes(
         ]
         if learning:
             started = time.perf_counter()
-            mask = torch.zeros(len(seeds), dtype=torch.bool)
-            mask[[s.c.slot for s in learning]] = True
-            mask = mask.to(group.learner.log_alpha.device)
+            buffers = [s.c.real_buffer for s in seeds]
+            ready = [s in learning for s in seeds]
+            device = group.learner.log_alpha.device
+            mask = None if all(ready) else torch.tensor(ready, device=device)
             for _ in range(updates):
-                batch = torch.stack([_sample(s, seeds, learning, algo.batch_size) for s in seeds])
-                group.learner.update(batch, active=None if len(learning) == len(seeds) else mask)
+                group.learner.update(_batch_per_seed(buffers, ready, algo.batch_size), active=mask)
             shared = time.perf_counter() - started
             for s in learning:
                 timers[id(s)].seconds["collect"] += shared
@@ -345,11 +345,16 @@ def _collect_episodes(
         s.metrics.update(_critic_on_real_episode(group.learner, s.c.slot, data, algo.sac.gamma))
 
 
-def _sample(s: _Seed, seeds: list[_Seed], learning: list[_Seed], n: int) -> TensorDictBase:
-    """A batch from seed ``s``'s real buffer; a seed sitting the update out lends a batch
-    from a learning seed (same shapes; its update is masked out)."""
-    source = s if s in learning else learning[0]
-    return source.c.real_buffer.sample(n).select(*REAL_KEYS)
+def _batch_per_seed(buffers: list, ready: Sequence[bool], n: int) -> TensorDictBase:
+    """``[K, n]``: a batch from each ready seed's buffer; a seed that sits the update out gets
+    a batch borrowed from a ready one (same shapes; its update is masked out)."""
+    lender = buffers[list(ready).index(True)]
+    return torch.stack(
+        [
+            (b if r else lender).sample(n).select(*REAL_KEYS)
+            for b, r in zip(buffers, ready, strict=True)
+        ]
+    )
 
 
 def _update_model(s: _Seed, cfg: DictConfig) -> bool:
@@ -411,13 +416,9 @@ def _imagine(
             if stepping[slot]:
                 buffer.extend(transition[slot].select(*REAL_KEYS))
         ready = tuple(f and len(b) >= batch_size for f, b in zip(stepping, buffers, strict=True))
-        if not any(ready):
-            continue
-        lender = buffers[ready.index(True)]  # a seed that sits out trains on a borrowed batch
-        batch = torch.stack(
-            [(b if r else lender).sample(batch_size) for b, r in zip(buffers, ready, strict=True)]
-        )
-        group.learner.update(batch, active=mask_of(ready))
+        if any(ready):
+            batch = _batch_per_seed(buffers, ready, batch_size)
+            group.learner.update(batch, active=mask_of(ready))
     counts = torch.tensor(n_steps, device=device).clamp_min(1)
     rewards, dones = (reward_sum / counts).tolist(), (done_sum / counts).tolist()
     for slot, n in enumerate(n_steps):
