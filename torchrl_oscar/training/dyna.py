@@ -139,7 +139,7 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     resumes = [_resume_state(one) for one in cfgs]
     if all(r == "done" for r in resumes):
         summaries = [RunSummary(run_dir=Path(str(one.run_dir))) for one in cfgs]
-        return summaries if len(cfgs) > 1 or not isinstance(cfg.seed, int) else summaries[0]
+        return summaries if not isinstance(cfg.seed, int) else summaries[0]
     torch.set_num_threads(int(cfg.threads))
     task = get_task(cfg.env.name)
     group = make_seed_group(cfgs, task)
