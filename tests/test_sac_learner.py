@@ -138,7 +138,8 @@ def _member_grads(stack, m: int) -> dict[str, torch.Tensor]:
 
 
 # --------------------------------------------------------------------------- Adam
-def test_seed_stacked_adam_is_torch_adam_per_seed_and_skips_inactive_seeds() -> None:
+@pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])
+def test_seed_stacked_adam_is_torch_adam_per_seed_and_skips_inactive_seeds(compiled) -> None:
     """Each seed's slice follows ``torch.optim.Adam`` on that slice alone; a seed outside
     ``active`` neither moves nor counts the step (its later bias correction is its own)."""
     g = torch.Generator().manual_seed(0)
@@ -146,7 +147,7 @@ def test_seed_stacked_adam_is_torch_adam_per_seed_and_skips_inactive_seeds() -> 
         torch.randn(3, 4, 5, generator=g, requires_grad=True),
         torch.randn(3, 7, generator=g, requires_grad=True),
     ]
-    ours = SeedStackedAdam(stacked, lr=0.01)
+    ours = SeedStackedAdam(stacked, lr=0.01, compile=compiled)
     singles = [[p[s].detach().clone().requires_grad_(True) for p in stacked] for s in range(3)]
     theirs = [torch.optim.Adam(ps, lr=0.01) for ps in singles]
     schedule = [None, [True, False, True], [False, False, True], None, [True, True, False]]
@@ -298,3 +299,21 @@ def test_bad_arguments_are_named() -> None:
     learner = SACLearner(actors, critics)
     with pytest.raises(ValueError, match=r"\[K=1, batch"):
         learner.update(_batch(2))
+
+
+def test_compiled_learner_computes_what_the_eager_one_does() -> None:
+    """``compile=True`` (networks and Adam) changes the kernels, not the arithmetic."""
+    eager, _, _ = _learner(2)
+    compiled, _, _ = _learner(2, compile=True)
+    batch = _batch(2)
+    for _ in range(2):
+        torch.manual_seed(5)
+        eager.update(batch)
+        torch.manual_seed(5)
+        compiled.update(batch)
+    a, b = eager.seed(1).state_dict(), compiled.seed(1).state_dict()
+    for name in ("actor", "critic", "target_critic", "log_alpha"):
+        for x, y in zip(a[name], b[name], strict=True):
+            torch.testing.assert_close(x, y, rtol=1e-4, atol=1e-5)
+    for x, y in zip(eager.pop_metrics(), compiled.pop_metrics(), strict=True):
+        assert x == pytest.approx(y, rel=1e-4, abs=1e-5)

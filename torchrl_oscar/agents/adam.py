@@ -26,6 +26,8 @@ class SeedStackedAdam:
         lr: learning rate.
         betas: Adam's ``(β1, β2)``.
         eps: added to the denominator.
+        compile: ``torch.compile`` the update, which fuses its element-wise passes over the
+            parameters and moments into one loop per tensor (the same arithmetic).
     """
 
     def __init__(
@@ -34,6 +36,7 @@ class SeedStackedAdam:
         lr: float,
         betas: tuple[float, float] = (0.9, 0.999),
         eps: float = 1e-8,
+        compile: bool = False,
     ) -> None:
         self.params = list(params)
         if not self.params:
@@ -51,6 +54,9 @@ class SeedStackedAdam:
             torch.zeros_like(p, memory_format=torch.preserve_format) for p in self.params
         ]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        self._update = (
+            torch.compile(self._foreach_update, dynamic=False) if compile else self._foreach_update
+        )
 
     def zero_grad(self) -> None:
         for p in self.params:
@@ -74,25 +80,37 @@ class SeedStackedAdam:
             active = active.to(self.steps.device, torch.bool)
             self.steps += active.to(self.steps.dtype)
             olds = [t.clone() for t in (*self.params, *self.exp_avg, *self.exp_avg_sq)]
-        torch._foreach_lerp_(self.exp_avg, grads, 1 - beta1)
-        torch._foreach_mul_(self.exp_avg_sq, beta2)
-        torch._foreach_addcmul_(self.exp_avg_sq, grads, grads, 1 - beta2)
         # seeds that have never stepped keep step 0: clamp only guards the division
         steps = self.steps.clamp_min(1)
         dtype = self.params[0].dtype
         step_size = (self.lr / (1 - beta1**steps)).to(dtype)
         bias_correction2_sqrt = (1 - beta2**steps).sqrt().to(dtype)
-        denom = torch._foreach_sqrt(self.exp_avg_sq)
-        torch._foreach_div_(denom, self._per_seed(bias_correction2_sqrt))
-        torch._foreach_add_(denom, self.eps)
-        update = torch._foreach_mul(self.exp_avg, self._per_seed(step_size))
-        torch._foreach_div_(update, denom)
-        torch._foreach_sub_(self.params, update)
+        self._update(
+            self.params,
+            grads,
+            self.exp_avg,
+            self.exp_avg_sq,
+            self._per_seed(step_size),
+            self._per_seed(bias_correction2_sqrt),
+        )
         if olds is not None:
             news = [*self.params, *self.exp_avg, *self.exp_avg_sq]
             masks = self._per_seed(active) * 3
             for new, old, mask in zip(news, olds, masks, strict=True):
                 new.copy_(torch.where(mask, new, old))
+
+    def _foreach_update(self, params, grads, exp_avg, exp_avg_sq, step_size, bc2_sqrt) -> None:
+        """Adam's moment and parameter update, in ``torch.optim.Adam(foreach=True)``'s kernels."""
+        beta1, beta2 = self.betas
+        torch._foreach_lerp_(exp_avg, grads, 1 - beta1)
+        torch._foreach_mul_(exp_avg_sq, beta2)
+        torch._foreach_addcmul_(exp_avg_sq, grads, grads, 1 - beta2)
+        denom = torch._foreach_sqrt(exp_avg_sq)
+        torch._foreach_div_(denom, bc2_sqrt)
+        torch._foreach_add_(denom, self.eps)
+        update = torch._foreach_mul(exp_avg, step_size)
+        torch._foreach_div_(update, denom)
+        torch._foreach_sub_(params, update)
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -82,8 +82,8 @@ class SACLearner:
         precision: ``"fp32"``, or ``"bf16"``: the networks compute in bfloat16 (on CPUs with
             AMX / AVX-512-bf16 and on GPUs, about twice as fast); parameters, gradients,
             optimiser state, log-probabilities and losses stay fp32.
-        compile: ``torch.compile`` the stacked networks (fuses their layer norms, activations
-            and casts; measured 1.5x faster with ``bf16`` on this project's CPU, no faster with
+        compile: ``torch.compile`` the stacked networks and the Adam updates (fuses their
+            layer norms, activations, casts and the optimiser's element-wise passes; measured 1.5x faster with ``bf16`` on this project's CPU, no faster with
             ``fp32``, see ``benchmarks/bench_training.py``); costs seconds of compilation.
         seeds: the seeds' numbers: seed ``k``'s second critic is initialised under
             ``torch.manual_seed(seeds[k])``, so it does not depend on the other seeds
@@ -176,8 +176,10 @@ class SACLearner:
             (k,), math.log(alpha_init), device=device, requires_grad=not self.fixed_alpha
         )
         self.optimizers = {
-            "actor": SeedStackedAdam(list(self.actor.parameters()), lr=actor_lr),
-            "critic": SeedStackedAdam(list(self.critic.parameters()), lr=critic_lr),
+            "actor": SeedStackedAdam(list(self.actor.parameters()), lr=actor_lr, compile=compile),
+            "critic": SeedStackedAdam(
+                list(self.critic.parameters()), lr=critic_lr, compile=compile
+            ),
         }
         if not self.fixed_alpha:
             self.optimizers["alpha"] = SeedStackedAdam([self.log_alpha], lr=alpha_lr)
