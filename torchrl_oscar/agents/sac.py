@@ -82,9 +82,9 @@ class SACLearner:
         precision: ``"fp32"``, or ``"bf16"``: the networks compute in bfloat16 (on CPUs with
             AMX / AVX-512-bf16 and on GPUs, about twice as fast); parameters, gradients,
             optimiser state, log-probabilities and losses stay fp32.
-        compile: ``torch.compile`` the stacked networks and the Adam updates (fuses their
-            layer norms, activations, casts and the optimiser's element-wise passes; measured 1.5x faster with ``bf16`` on this project's CPU, no faster with
-            ``fp32``, see ``benchmarks/bench_training.py``); costs seconds of compilation.
+        compile: ``torch.compile`` the stacked networks and the Adam updates: it fuses
+            their layer norms, activations, casts and the optimiser's element-wise passes
+            (numbers in ``docs/speed.md``); costs seconds of compilation.
         seeds: the seeds' numbers: seed ``k``'s second critic is initialised under
             ``torch.manual_seed(seeds[k])``, so it does not depend on the other seeds
             (default: drawn from the global RNG in turn).
