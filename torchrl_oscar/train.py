@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import signal
 import sys
+from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig
 
 from torchrl_oscar.figures import plot_run
-from torchrl_oscar.results import RESULTS_FILE
+from torchrl_oscar.results import RESULTS_FILE, read_metadata
 from torchrl_oscar.training import CONF_DIR, ConfigError, run
 
 
@@ -33,24 +34,32 @@ def main(cfg: DictConfig) -> None:
     except ConfigError as error:
         print(f"oscar-train: error: {error}", file=sys.stderr)
         sys.exit(2)
-    results = summary.run_dir / RESULTS_FILE
-    if summary.stopped_by is not None:
+    summaries = summary if isinstance(summary, list) else [summary]  # a list of seeds: K
+    stopped = next((s.stopped_by for s in summaries if s.stopped_by is not None), None)
+    if stopped is not None:
         print(
-            f"oscar-train: stopped by {summary.stopped_by}; checkpoint written, continue with "
-            f"resume={summary.run_dir}",
+            f"oscar-train: stopped by {stopped}; checkpoint written, continue with "
+            f"resume={cfg.run_dir}",
             file=sys.stderr,
         )
-        sys.exit(128 + signal.Signals[summary.stopped_by].value)
+        sys.exit(128 + signal.Signals[stopped].value)
+    for one in summaries:
+        _report(one.run_dir, cfg)
+
+
+def _report(run_dir: Path, cfg: DictConfig) -> None:
+    """Draw the run's returns and say where its files are."""
+    results = run_dir / RESULTS_FILE
     if not results.is_file():
         return
-    plot_run(summary.run_dir, summary.run_dir / "returns.png")
-    logs = summary.run_dir / f"{cfg.env.name}_{cfg.algo.name}_seed{cfg.seed}"
-    print(f"\nrun directory: {summary.run_dir}")
-    print(f"  logs     : {logs if logs.exists() else summary.run_dir}")
-    print(f"  results  : {results} (metadata: {summary.run_dir / 'run.json'})")
-    print(f"  returns  : {summary.run_dir / 'returns.png'}")
-    print(f"  equations: {summary.run_dir / 'equations.txt'}")
-    print(f"  config   : {summary.run_dir / 'config.yaml'}")
+    plot_run(run_dir, run_dir / "returns.png")
+    logs = run_dir / f"{cfg.env.name}_{cfg.algo.name}_seed{read_metadata(run_dir).seed}"
+    print(f"\nrun directory: {run_dir}")
+    print(f"  logs     : {logs if logs.exists() else run_dir}")
+    print(f"  results  : {results} (metadata: {run_dir / 'run.json'})")
+    print(f"  returns  : {run_dir / 'returns.png'}")
+    print(f"  equations: {run_dir / 'equations.txt'}")
+    print(f"  config   : {run_dir / 'config.yaml'}")
 
 
 if __name__ == "__main__":
