@@ -3,11 +3,12 @@ single-seed run's folder, resume continues all of them, and bad seed lists fail 
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import pytest
 from omegaconf import OmegaConf
-from training_utils import tiny
+from training_utils import tiny, train_cli, wait_for_rows
 
 from torchrl_oscar.results import read_run
 from torchrl_oscar.training import ConfigError, compose, run
@@ -174,3 +175,30 @@ def test_each_seed_gets_its_own_wandb_run(tmp_path) -> None:
         assert b"train/return" in blob and b"loss/qvalue" in blob
         assert str(tmp_path / f"seed{k}").encode() in blob  # its config's run_dir
     assert ids[0] != ids[1]
+
+
+def test_the_cli_trains_a_list_of_seeds_and_draws_each(tmp_path) -> None:
+    out = tmp_path / "k"
+    process = train_cli(*tiny("sac", "mountaincar", out, "seed=[0,1]", "logger=none"))
+    _, err = process.communicate(timeout=600)
+    assert process.returncode == 0, err[-2000:]
+    for k in (0, 1):
+        assert (out / f"seed{k}" / "returns.png").is_file()
+
+
+def test_sigterm_stops_every_seed_with_a_checkpoint(tmp_path) -> None:
+    """A signal ends the round: every seed writes its checkpoint, the CLI exits 143, and
+    resume=auto continues every seed from there."""
+    out = tmp_path / "k"
+    overrides = tiny("sac", "mountaincar", out, "seed=[0,1]", "episodes=200", "logger=none")
+    process = train_cli(*overrides, "checkpoint_every=50")
+    wait_for_rows(out / "seed1", 2, process, timeout=300)
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "Traceback" not in err and f"resume={out}" in err
+    counts = {len(read_run(out / f"seed{k}")[1]) for k in (0, 1)}
+    assert len(counts) == 1  # the seeds stopped at the same episode
+    (n,) = counts
+    for k in (0, 1):
+        assert latest_checkpoint(out / f"seed{k}").name.endswith(f"{n:012d}")

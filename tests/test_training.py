@@ -11,20 +11,16 @@ import os
 import random
 import shutil
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
-from training_utils import tiny
+from training_utils import tiny, train_cli, wait_for_rows
 
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
 from torchrl_oscar.training import ConfigError, compose, run
 from torchrl_oscar.training.checkpointing import CHECKPOINT_DIR, latest_checkpoint
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize(
@@ -215,19 +211,8 @@ def test_bad_config_fails_before_any_training(tmp_path) -> None:
     assert not (tmp_path / "results.csv").exists()
 
 
-def _train(*overrides: str, cwd: Path | None = None, **kwargs) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "torchrl_oscar.train", *overrides],
-        cwd=cwd or REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **kwargs,
-    )
-
-
 def test_cli_config_error_is_one_line_and_exit_status_2(tmp_path) -> None:
-    process = _train(f"run_dir={tmp_path / 'r'}", "algo.ball.scale=-1", "progress=false")
+    process = train_cli(f"run_dir={tmp_path / 'r'}", "algo.ball.scale=-1", "progress=false")
     _, err = process.communicate(timeout=300)
     assert process.returncode == 2
     lines = [line for line in err.splitlines() if line.strip()]
@@ -291,22 +276,11 @@ def test_resume_auto_without_a_checkpoint_warns_and_starts_afresh(tmp_path) -> N
     assert len(fresh.returns) == 2
 
 
-def _wait_for_rows(run_dir: Path, n: int, process: subprocess.Popen, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        path = run_dir / "results.csv"
-        if path.is_file() and len(path.read_text().splitlines()) > n:
-            return
-        assert process.poll() is None, process.communicate()
-        time.sleep(0.05)
-    raise AssertionError(f"no {n} rows within {timeout} s")
-
-
 def test_sigterm_writes_a_checkpoint_and_exits_cleanly(tmp_path) -> None:
     run_dir = tmp_path / "run"
     overrides = tiny("sac", "mountaincar", run_dir, "episodes=200", "checkpoint_every=50")
-    process = _train(*overrides, "logger=none")
-    _wait_for_rows(run_dir, 2, process, timeout=300)
+    process = train_cli(*overrides, "logger=none")
+    wait_for_rows(run_dir, 2, process, timeout=300)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 128 + signal.SIGTERM, err[-2000:]
@@ -322,7 +296,7 @@ def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_rows(tmp_
     name each time, and compare every row with an uninterrupted run."""
     base = ["checkpoint_every=1", "logger=none", "episodes=8"]
     straight = tmp_path / "straight"
-    done = _train(*tiny("oscar", "mountaincar", straight, *base))
+    done = train_cli(*tiny("oscar", "mountaincar", straight, *base))
     assert done.wait(timeout=600) == 0, done.communicate()
     expected = _rows_without_wall_time(straight)
     killed = tmp_path / "killed"
@@ -330,11 +304,11 @@ def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_rows(tmp_
     kills = 0
     for attempt in range(12):
         resume = [f"resume={killed}"] if latest_checkpoint(killed) is not None else []
-        process = _train(*tiny("oscar", "mountaincar", killed, *base), *resume)
+        process = train_cli(*tiny("oscar", "mountaincar", killed, *base), *resume)
         if kills < 3 and attempt < 10:
             start = time.monotonic()
             rows_before = len(read_run(killed)[1]) if (killed / "run.json").exists() else 0
-            _wait_for_rows(killed, rows_before + 1, process, timeout=300)  # in the loop
+            wait_for_rows(killed, rows_before + 1, process, timeout=300)  # in the loop
             time.sleep(rng.uniform(0.0, 0.5))  # then mid-episode, mid-checkpoint, ...
             if process.poll() is None:
                 os.kill(process.pid, signal.SIGKILL)

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
 from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
 
 TINY = [
     "episodes=2",
@@ -30,3 +35,27 @@ def tiny(algo: str, env: str, run_dir: Path, *extra: str) -> list[str]:
     if algo != "sac":
         overrides += TINY_MODEL
     return overrides + list(extra)
+
+
+def train_cli(*overrides: str, cwd: Path | None = None, **kwargs) -> subprocess.Popen:
+    """``python -m torchrl_oscar.train <overrides>`` as a subprocess (stdout, stderr piped)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "torchrl_oscar.train", *overrides],
+        cwd=cwd or REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
+
+
+def wait_for_rows(run_dir: Path, n: int, process: subprocess.Popen, timeout: float) -> None:
+    """Block until ``run_dir/results.csv`` holds more than ``n`` lines (header included)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        path = run_dir / "results.csv"
+        if path.is_file() and len(path.read_text().splitlines()) > n:
+            return
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.05)
+    raise AssertionError(f"no {n} rows within {timeout} s")
