@@ -7,6 +7,7 @@ import signal
 from pathlib import Path
 
 import pytest
+import torch
 from omegaconf import OmegaConf
 from training_utils import tiny, train_cli, wait_for_rows
 
@@ -46,11 +47,22 @@ def test_each_seed_writes_what_a_single_seed_run_writes(algo, tmp_path) -> None:
 
 
 def test_seeds_networks_start_as_in_their_single_seed_runs(tmp_path) -> None:
-    """Seed k's actor and critic are initialised under its own seed: the first update's
-    losses of seed 1 in a K-run do not depend on which other seeds share the process."""
-    a = run(compose(tiny("oscar", "mountaincar", tmp_path / "a", "seed=[1,2]", "episodes=1")))
-    b = run(compose(tiny("oscar", "mountaincar", tmp_path / "b", "seed=[1,5]", "episodes=1")))
-    assert a[0].returns == b[0].returns  # the warm-up episode: seed 1's own env and RNG use
+    """Seed k's actor, critics, targets and α start as in the single-seed run of seed k,
+    whichever other seeds share the process."""
+    from torchrl_oscar import get_task
+    from torchrl_oscar.training.config import seed_configs
+    from torchrl_oscar.training.factories import make_seed_group
+
+    def initial(seeds: str, slot: int) -> dict:
+        folder = tmp_path / seeds.strip("[]").replace(",", "_")
+        cfg = compose(tiny("oscar", "mountaincar", folder, f"seed={seeds}"))
+        group = make_seed_group(seed_configs(cfg), get_task("mountaincar"))
+        return group.learner.seed(slot).state_dict()
+
+    alone, first, second = initial("1", 0), initial("[1,2]", 0), initial("[5,1]", 1)
+    for name in ("actor", "critic", "target_critic", "log_alpha"):
+        for a, b, c in zip(alone[name], first[name], second[name], strict=True):
+            assert torch.equal(a, b) and torch.equal(a, c), name
 
 
 @pytest.mark.parametrize("algo", ["oscar", "sac"])

@@ -188,9 +188,11 @@ def test_the_ball_is_fed_the_models_predictions_not_the_observed_next_states(
     assert int(c.ball.count) == len(data)
     torch.testing.assert_close(c.ball.gram, phi.mT @ phi, rtol=1e-10, atol=1e-10)
     torch.testing.assert_close(c.ball.cross, expected, rtol=1e-9, atol=1e-10)
-    scale = float(expected.abs().max())
-    assert float((c.ball.cross - cross(nxt)).abs().max()) > 1e-6 * scale  # not s'
-    assert float((c.ball.cross - cross(c.sindy.predict(obs, action))).abs().max()) > 1e-6 * scale
+    # the alternatives differ from what was fed by 10x the tolerance of the check above, so
+    # it tells them apart (on MountainCar the fit is close: predictions are near s')
+    margin = 10 * (1e-10 + 1e-9 * float(expected.abs().max()))
+    assert float((c.ball.cross - cross(nxt)).abs().max()) > margin  # not s'
+    assert float((c.ball.cross - cross(c.sindy.predict(obs, action))).abs().max()) > margin
 
 
 def test_the_model_metrics_measure_the_model_on_the_episode_it_was_not_fitted_on(

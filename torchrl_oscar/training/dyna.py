@@ -142,8 +142,7 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
         return summaries if not isinstance(cfg.seed, int) else summaries[0]
     torch.set_num_threads(int(cfg.threads))
     task = get_task(cfg.env.name)
-    group = make_seed_group(cfgs, task)
-    torch.manual_seed(cfgs[0].seed)
+    group = make_seed_group(cfgs, task)  # seeds torch's RNG per seed as it builds them
     np.random.seed(cfgs[0].seed)
     seeds = [
         _start_seed(one, c, task, resume)
