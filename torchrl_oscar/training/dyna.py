@@ -201,12 +201,16 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
             for s, losses in zip(seeds, learner.pop_metrics(), strict=True):
                 if not s.finished:
                     s.metrics.update(losses)
-            # 5. evaluation, logging, results, checkpoint
+            # 5. evaluation, logging, results; then the checkpoints, one stop decision for all
             for s in active:
-                _finish_episode(s, cfg, timers[id(s)], stop.requested)
+                _finish_episode(s, cfg, timers[id(s)])
+            stopping = stop.requested  # read once: a later signal is seen after the next round
+            for s in active:
+                with timers[id(s)]("checkpoint"):
+                    s.checkpoint.save(s.state["episode"], force=s.finished or stopping)
             returns = [s.summary.returns[-1] for s in active]
             bar.set_postfix(ret=f"{np.mean(returns):.1f}", steps=active[0].state["env_steps"])
-            if stop.requested:
+            if stopping:
                 for s in seeds:
                     s.summary.stopped_by = stop.signal_name
                 break
@@ -444,8 +448,9 @@ def _evaluate(c: Components, cfg: DictConfig, episode: int) -> float:
     return float(np.mean(returns))
 
 
-def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer, stopping: bool) -> None:
-    """Evaluate, log, write the results row and the checkpoint of one seed's episode."""
+def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer) -> None:
+    """Evaluate, log and write the results row of one seed's episode; set what its
+    checkpoint will hold."""
     algo, episode, metrics = cfg.algo, s.episode, s.metrics
     data = s.episode_data
     episode_return = metrics["train/return"]
@@ -480,8 +485,6 @@ def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer, stopping: bool
     if s.c.sindy is not None:
         s.state["sindy_input_names"] = s.c.sindy.input_names
     s.state["logger"] = logger_state(s.logger)
-    with timer("checkpoint"):
-        s.checkpoint.save(s.state["episode"], force=s.finished or stopping)
 
 
 def _close_seed(s: _Seed) -> None:
