@@ -166,50 +166,23 @@ def bench_steps(threads: int) -> list[dict]:
         rows,
     )
     per_seed = {name: t[name] / k_of[name] for name in fns}
-    return [
-        record(
-            "oscar_step_over_sac_update_ratio",
-            t["K=1 fp32 full step"] / t["K=1 fp32 bare update"],
-            "x",
-            threads,
+    torchrl = t["K=1 fp32 TorchRL SACLoss update"]
+    ratios = {
+        "oscar_step_over_sac_update_ratio": t["K=1 fp32 full step"] / t["K=1 fp32 bare update"],
+        "oscar_step_over_sac_update_ratio_bf16": (
+            t["K=1 bf16 full step"] / t["K=1 bf16 bare update"]
         ),
-        record(
-            "oscar_step_over_sac_update_ratio_bf16",
-            t["K=1 bf16 full step"] / t["K=1 bf16 bare update"],
-            "x",
-            threads,
+        "per_seed_step_speedup_k10_fp32_vs_k1_fp32": base / per_seed["K=10 fp32 full step"],
+        "per_seed_step_speedup_k10_bf16_vs_k1_fp32": base / per_seed["K=10 bf16 full step"],
+        "per_seed_step_speedup_k10_bf16_compiled_vs_k1_fp32": (
+            base / per_seed["K=10 bf16 compiled full step"]
         ),
-        record(
-            "per_seed_step_speedup_k10_fp32_vs_k1_fp32",
-            base / per_seed["K=10 fp32 full step"],
-            "x",
-            threads,
+        "sac_update_speedup_k1_fp32_vs_torchrl_sacloss": torchrl / t["K=1 fp32 bare update"],
+        "per_seed_step_speedup_k10_bf16_compiled_vs_torchrl_sacloss_update": (
+            torchrl / per_seed["K=10 bf16 compiled full step"]
         ),
-        record(
-            "per_seed_step_speedup_k10_bf16_vs_k1_fp32",
-            base / per_seed["K=10 bf16 full step"],
-            "x",
-            threads,
-        ),
-        record(
-            "per_seed_step_speedup_k10_bf16_compiled_vs_k1_fp32",
-            base / per_seed["K=10 bf16 compiled full step"],
-            "x",
-            threads,
-        ),
-        record(
-            "sac_update_speedup_k1_fp32_vs_torchrl_sacloss",
-            t["K=1 fp32 TorchRL SACLoss update"] / t["K=1 fp32 bare update"],
-            "x",
-            threads,
-        ),
-        record(
-            "per_seed_step_speedup_k10_bf16_compiled_vs_torchrl_sacloss_update",
-            t["K=1 fp32 TorchRL SACLoss update"] / per_seed["K=10 bf16 compiled full step"],
-            "x",
-            threads,
-        ),
-    ]
+    }
+    return [record(name, value, "x", threads) for name, value in ratios.items()]
 
 
 def bench_episodes(threads: int, imagined_steps: int, precision: str) -> list[dict]:
