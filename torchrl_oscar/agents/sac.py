@@ -369,13 +369,13 @@ class SeedLearnerState:
         return {"actor": one, "critic": pair, "alpha": one}
 
     def _slices(self) -> dict[str, tuple[list[torch.Tensor], slice]]:
-        k, lrn = self.k, self.learner
-        pair = slice(2 * k, 2 * k + 2)
+        """This seed's rows of every stacked tensor, by checkpoint entry."""
+        lrn, rows = self.learner, self._optimizer_rows()
         return {
-            "actor": (list(lrn.actor.parameters()), slice(k, k + 1)),
-            "critic": (list(lrn.critic.parameters()), pair),
-            "target_critic": (list(lrn.target_critic.parameters()), pair),
-            "log_alpha": ([lrn.log_alpha], slice(k, k + 1)),
+            "actor": (list(lrn.actor.parameters()), rows["actor"]),
+            "critic": (list(lrn.critic.parameters()), rows["critic"]),
+            "target_critic": (list(lrn.target_critic.parameters()), rows["critic"]),
+            "log_alpha": ([lrn.log_alpha], rows["alpha"]),
         }
 
     def state_dict(self) -> dict[str, Any]:
