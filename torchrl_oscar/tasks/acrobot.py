@@ -33,6 +33,11 @@ def _terminated(next_obs: torch.Tensor) -> torch.Tensor:
     return goal_height(next_obs) > 1.0
 
 
+def _progress(obs: torch.Tensor) -> torch.Tensor:
+    """Free-end height mapped so that hanging down (-2) is 0 and the goal line (1) is 1."""
+    return (goal_height(obs) + 2.0) / 3.0
+
+
 def _reward(obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
     return _terminated(next_obs).double() - 1.0
 
@@ -80,5 +85,6 @@ ACROBOT = Task(
     terminated_fn=_terminated,
     library_fn=_library,
     clamp_fn=_clamp,
+    progress_fn=_progress,
     solved_return=-100.0,  # gymnasium's reward_threshold of Acrobot-v1 (the discrete original)
 )

@@ -160,6 +160,9 @@ class Task:
         clamp_fn: ``next_obs -> next_obs``, the real simulator's own state clipping (e.g.
             MountainCar's wall and speed limit), or ``None`` where the simulator clips nothing
             we model. Used by the model env only when asked (``clamp_physics=True``).
+        progress_fn: ``obs -> [..., 1]``, how far a state is towards the goal: 0 at the
+            task's rest state, 1 on the goal's threshold; ``None`` where the task has no goal
+            state. Diagnostic only (how far imagined rollouts get), never a reward.
         solved_return: the bar for "episodes until solved": the first real episode whose return
             (training or evaluation) reaches it; ``None`` where the task has no such bar.
             Gymnasium's ``reward_threshold`` bars average 100 episodes; ours is one episode.
@@ -187,6 +190,7 @@ class Task:
     terminated_fn: StateFn
     library_fn: Callable[[], nn.Module]
     clamp_fn: StateFn | None = None
+    progress_fn: StateFn | None = None
     solved_return: float | None = None
 
     def __post_init__(self) -> None:
@@ -242,6 +246,12 @@ class Task:
         """The real task's own termination (goal reached), bool ``[..., 1]``."""
         self._check(next_obs, self.obs_dim, "next_obs")
         return self.terminated_fn(next_obs)
+
+    def progress(self, obs: torch.Tensor) -> torch.Tensor | None:
+        """How far ``obs`` is towards the goal (0: rest state, 1: goal), ``[..., 1]``; ``None``
+        where the task has no ``progress_fn``."""
+        self._check(obs, self.obs_dim, "obs")
+        return None if self.progress_fn is None else self.progress_fn(obs).to(obs.dtype)
 
     def out_of_limits(self, next_obs: torch.Tensor) -> torch.Tensor:
         """Whether a state leaves the physical limits (paper Table 1) or is not finite.

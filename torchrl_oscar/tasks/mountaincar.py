@@ -7,6 +7,8 @@ is the action *as sent* (the dynamics clip it to ``[-1, 1]``, the penalty does n
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -24,6 +26,12 @@ MAX_POSITION = 0.6
 def _terminated(next_obs: torch.Tensor) -> torch.Tensor:
     position, velocity = next_obs[..., 0:1], next_obs[..., 1:2]
     return (position >= GOAL_POSITION) & (velocity >= GOAL_VELOCITY)
+
+
+def _progress(obs: torch.Tensor) -> torch.Tensor:
+    """Position mapped so that the valley floor (x = -π/6) is 0 and the goal (0.45) is 1."""
+    floor = -math.pi / 6
+    return (obs[..., 0:1].double() - floor) / (GOAL_POSITION - floor)
 
 
 def _reward(obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
@@ -72,5 +80,6 @@ MOUNTAINCAR = Task(
     terminated_fn=_terminated,
     library_fn=_library,
     clamp_fn=_clamp,
+    progress_fn=_progress,
     solved_return=90.0,  # gymnasium registers MountainCarContinuous-v0 with reward_threshold=90
 )

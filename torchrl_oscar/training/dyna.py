@@ -66,6 +66,9 @@ __all__ = ["RunSummary", "run"]
 
 warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torchrl(\.|$)")
 
+#: progress (0: the task's rest state, 1: its goal) from which a state counts as near the goal
+NEAR_GOAL = 0.75
+
 
 @dataclass
 class RunSummary:
@@ -345,6 +348,9 @@ def _collect_episodes(
         s.metrics.update(
             {"train/return": float(data["next", "reward"].sum()), "train/length": data.shape[0]}
         )
+        progress = s.c.task.progress(data["next", "observation"])
+        if progress is not None:
+            s.metrics["train/progress_max"] = float(progress.max())
         s.metrics.update(_critic_on_real_episode(group.learner, s.c.slot, data, algo.sac.gamma))
 
 
@@ -389,8 +395,11 @@ def _imagine(
         return out
     device = group.learner.log_alpha.device
     k = len(seeds)
-    reward_sum = torch.zeros(k, device=device)
-    done_sum = torch.zeros(k, device=device)
+    task = seeds[0].c.task
+    names = ["mean_reward", "done_fraction", "goal_fraction", "limit_fraction"]
+    if task.progress_fn is not None:
+        names += ["progress", "near_goal_fraction"]
+    sums = torch.zeros(len(names), k, device=device)  # per metric, per seed; read once at the end
     masks: dict[tuple[bool, ...], torch.Tensor | None] = {}
 
     def mask_of(flags: tuple[bool, ...]) -> torch.Tensor | None:
@@ -407,10 +416,8 @@ def _imagine(
             td = group.imagine_policy(td)
         transition, td = env.step_and_maybe_reset(td)
         weight = mask_of(stepping)
-        reward = transition["next", "reward"].flatten(1).mean(1)
-        done = transition["next", "done"].flatten(1).float().mean(1)
-        reward_sum += reward if weight is None else reward * weight
-        done_sum += done if weight is None else done * weight
+        step_means = _imagined_step_means(task, transition, with_progress=len(names) > 4)
+        sums += step_means if weight is None else step_means * weight
         if buffers[0] is None:  # OSCAR: the imagined batch is consumed directly
             group.learner.update(transition, active=weight)
             continue
@@ -423,15 +430,31 @@ def _imagine(
             batch = _batch_per_seed(buffers, ready, batch_size)
             group.learner.update(batch, active=mask_of(ready))
     counts = torch.tensor(n_steps, device=device).clamp_min(1)
-    rewards, dones = (reward_sum / counts).tolist(), (done_sum / counts).tolist()
+    means = (sums / counts).tolist()
     for slot, n in enumerate(n_steps):
         if n:
-            out[slot] = {
-                "imagined/mean_reward": rewards[slot],
-                "imagined/done_fraction": dones[slot],
-                "imagined/steps": float(n),
-            }
+            out[slot] = {f"imagined/{name}": m[slot] for name, m in zip(names, means, strict=True)}
+            out[slot]["imagined/steps"] = float(n)
     return out
+
+
+def _imagined_step_means(
+    task: Task, transition: TensorDictBase, with_progress: bool
+) -> torch.Tensor:
+    """Per seed, this imagined step's mean reward, done, goal and limit-exit fractions (and,
+    where the task has a progress measure, the mean progress of the next states and the
+    fraction at progress ≥ ``NEAR_GOAL``): ``[n_metrics, K]``, on the device."""
+    nxt = transition["next", "observation"]
+    columns = [
+        transition["next", "reward"].float(),
+        transition["next", "done"].float(),
+        task.terminated(nxt).float(),
+        task.out_of_limits(nxt).float(),
+    ]
+    if with_progress:
+        progress = task.progress(nxt).float()
+        columns += [progress, (progress >= NEAR_GOAL).float()]
+    return torch.stack([c.flatten(1).mean(1) for c in columns])
 
 
 @torch.no_grad()
