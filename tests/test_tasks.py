@@ -263,3 +263,28 @@ def test_library(name: str, n_features: int) -> None:
     assert task.library is not lib  # a fresh module per access
     x = torch.randn(7, lib.n_inputs)
     assert lib(x).shape == (7, n_features)
+
+
+def test_progress_is_zero_at_rest_and_one_exactly_on_the_goal_line(
+    transitions: tuple[str, TensorDictBase],
+) -> None:
+    name, td = transitions
+    task = get_task(name)
+    if name == "swingup":
+        assert task.progress(td["observation"]) is None
+        return
+    rest = {"mountaincar": [[-math.pi / 6, 0.0]], "acrobot": [[1.0, 0.0, 1.0, 0.0, 0.0, 0.0]]}
+    assert task.progress(torch.tensor(rest[name])).item() == pytest.approx(0.0, abs=1e-6)
+    # on real transitions, the goal is reached exactly where progress crosses 1
+    progress = task.progress(td["next", "observation"])
+    terminated = td["next", "terminated"]
+    assert terminated.any(), "the scripted policy should reach the goal"
+    assert (progress[terminated] >= 1).all()
+    if name == "acrobot":  # its goal is the height alone; MountainCar's also asks v >= 0
+        assert torch.equal(progress > 1, terminated)
+    else:
+        assert (
+            (progress[~terminated] < 1)
+            .logical_or(td["next", "observation"][..., 1:2][~terminated] < 0)
+            .all()
+        )

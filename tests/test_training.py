@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 from training_utils import tiny, train_cli, wait_for_rows
 
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
@@ -321,3 +322,28 @@ def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_rows(tmp_
             break
     assert kills >= 2
     assert _rows_without_wall_time(killed) == expected
+
+
+def test_imagined_step_means_count_goals_limit_exits_and_progress_per_seed() -> None:
+    from tensordict import TensorDict
+
+    from torchrl_oscar.tasks import get_task
+    from torchrl_oscar.training.dyna import NEAR_GOAL, _imagined_step_means
+
+    task = get_task("acrobot")
+    hanging = [1.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # height -2, progress 0
+    upright = [-1.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # height 2: goal
+    flat = [0.0, 1.0, 1.0, 0.0, 0.0, 0.0]  # both links horizontal: height 0, progress 2/3
+    too_fast = [1.0, 0.0, 1.0, 0.0, 13.0, 0.0]  # |θ̇1| > 4π
+    nxt = torch.tensor([[hanging, upright], [flat, too_fast]])  # [K=2, b=2, 6]
+    reward = task.reward(nxt, torch.zeros(2, 2, 1), nxt)
+    done = task.terminated(nxt) | task.out_of_limits(nxt)
+    transition = TensorDict(
+        {"next": {"observation": nxt, "reward": reward, "done": done}}, batch_size=[2, 2]
+    )
+    means = _imagined_step_means(task, transition, with_progress=True)
+    reward, done, goal, limits, progress, near = means.tolist()
+    assert reward == [-0.5, -1.0] and done == [0.5, 0.5]
+    assert goal == [0.5, 0.0] and limits == [0.0, 0.5]
+    assert progress == pytest.approx([(0 + 4 / 3) / 2, (2 / 3 + 0) / 2])
+    assert near == [0.5, 0.0] and NEAR_GOAL > 2 / 3
