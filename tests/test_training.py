@@ -22,6 +22,7 @@ from training_utils import tiny, train_cli, wait_for_rows
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
 from torchrl_oscar.training import ConfigError, compose, run
 from torchrl_oscar.training.checkpointing import CHECKPOINT_DIR, latest_checkpoint
+from torchrl_oscar.training.config import validate
 
 
 @pytest.mark.parametrize(
@@ -347,3 +348,19 @@ def test_imagined_step_means_count_goals_limit_exits_and_progress_per_seed() -> 
     assert goal == [0.5, 0.0] and limits == [0.0, 0.5]
     assert progress == pytest.approx([(0 + 4 / 3) / 2, (2 / 3 + 0) / 2])
     assert near == [0.5, 0.0] and NEAR_GOAL > 2 / 3
+
+
+def test_a_frozen_model_stops_refitting_and_feeding_the_ball(tmp_path) -> None:
+    learning = run(compose(tiny("oscar", "acrobot", tmp_path / "a", "episodes=3")))
+    frozen = run(
+        compose(tiny("oscar", "acrobot", tmp_path / "b", "episodes=3", "algo.freeze_model_after=1"))
+    )
+    first_fit_count = read_run(tmp_path / "b")[1][0]["length"]  # the warm-up episode fed it
+    assert frozen.last_metrics["ball/count"] == first_fit_count
+    assert learning.last_metrics["ball/count"] > first_fit_count
+    assert "# episode 2" not in (tmp_path / "b" / "equations.txt").read_text()
+    assert "# episode 2" in (tmp_path / "a" / "equations.txt").read_text()
+    # the model is still measured on each new episode
+    assert "model/one_step_error_ratio" in frozen.last_metrics
+    with pytest.raises(ConfigError, match="freeze_model_after"):
+        validate(compose(tiny("oscar", "acrobot", tmp_path / "c", "algo.freeze_model_after=0")))

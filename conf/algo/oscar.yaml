@@ -3,6 +3,7 @@
 name: oscar
 model_in_state: true       # actor and critics read the extended state s ‖ vec(W)
 warmup_episodes: 1         # random-policy episodes before the first fit
+freeze_model_after: null   # episode after which SINDy and the ball stop learning (null: never; diagnosis)
 imagined_batch: 512        # b: imagined environments per step (= SAC batch)
 imagined_steps: 5000       # N_m imagined steps (one SAC update each) per real episode
 imagined_steps_per_real_step: null  # alternative to imagined_steps: N_m = this x episode length

@@ -180,6 +180,8 @@ def validate(cfg: DictConfig) -> None:
         _positive_int(cfg, "algo.batch_size")
     if kind != "none":
         _positive_int(cfg, "algo.imagined_batch")
+        if OmegaConf.select(cfg, "algo.freeze_model_after") is not None:
+            _positive_int(cfg, "algo.freeze_model_after")
         _positive_float(cfg, "algo.ball.ridge")
         if kind == "ensemble":
             _positive_float(cfg, "algo.ball.scale", allow_zero=True)

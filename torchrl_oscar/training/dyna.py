@@ -195,7 +195,8 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
                         s.metrics.update(imagined[s.c.slot])
                 # 4. refit on all real data (line 32)
                 for s in active:
-                    if s.c.sindy.is_fitted and n_steps[id(s)] and not first_fits[id(s)]:
+                    refit = n_steps[id(s)] and not first_fits[id(s)] and not _model_frozen(s, cfg)
+                    if s.c.sindy.is_fitted and refit:
                         with timers[id(s)]("refit"):
                             _fit_on_all_real_data(s.c)
                             _write_equations(s, s.episode)
@@ -373,13 +374,20 @@ def _update_model(s: _Seed, cfg: DictConfig) -> bool:
     obs, action, nxt = _transitions(s.episode_data)
     if c.sindy.is_fitted:
         s.metrics.update(_one_step_error(c.sindy, obs, action, nxt))
-        c.ball.update(_features(c, obs, action), c.sindy.predict(obs, action))
+        if not _model_frozen(s, cfg):
+            c.ball.update(_features(c, obs, action), c.sindy.predict(obs, action))
     first_fit = not c.sindy.is_fitted and s.episode + 1 >= cfg.algo.warmup_episodes
     if first_fit:
         all_obs, all_action, _ = _fit_on_all_real_data(c)
         c.ball.update(_features(c, all_obs, all_action), c.sindy.predict(all_obs, all_action))
         _write_equations(s, s.episode)
     return first_fit
+
+
+def _model_frozen(s: _Seed, cfg: DictConfig) -> bool:
+    """Whether SINDy and the ball stopped learning (``algo.freeze_model_after`` episodes)."""
+    after = cfg.algo.get("freeze_model_after")
+    return after is not None and s.episode >= after
 
 
 def _imagine(
