@@ -28,6 +28,7 @@ from torchrl_oscar.analysis import (
     learning_curve,
     load_runs,
     probability_of_improvement,
+    retention,
     solved_returns,
     summarize,
     summary_table,
@@ -545,3 +546,23 @@ def test_upgrading_a_legacy_results_file_keeps_its_rows_metadata_and_resumes(tmp
     assert meta.resumes == [{"after_episode": 1, "commit": "def5678"}]
     assert meta.commits == ["abc1234", "def5678"]
     assert not upgrade_legacy_results(tmp_path)  # already converted
+
+
+@pytest.mark.parametrize(
+    ("evals", "reached_at", "worst", "held"),
+    [
+        ({5: -500.0, 10: -400.0}, None, None, None),  # never learned
+        ({5: -500.0, 10: -140.0}, 10, None, True),  # learned at the last evaluation
+        ({5: -151.0, 10: -150.0, 15: -250.0, 20: -120.0}, 10, -250.0, True),  # the bounds count
+        ({5: -140.0, 10: -90.0, 15: -251.0, 20: -100.0}, 5, -251.0, False),  # one dip fails
+    ],
+)
+def test_retention_after_first_reaching_the_bar(tmp_path, evals, reached_at, worst, held) -> None:
+    write_run(tmp_path, [-500.0] * 20, evals, env="acrobot", solved_return=-100.0)
+    (run,) = load_runs([tmp_path])
+    result = retention(run, reach=-150, floor=-250)
+    assert (result.reached_at, result.worst_after, result.held) == (reached_at, worst, held)
+    later = [v for e, v in evals.items() if reached_at is not None and e > reached_at]
+    assert result.evaluations_after == len(later)
+    with pytest.raises(ValueError, match="floor must be <= reach"):
+        retention(run, reach=-250, floor=-150)

@@ -71,6 +71,7 @@ __all__ = [
     "IQMCurve",
     "Improvement",
     "Interval",
+    "Retention",
     "RunResults",
     "commit_counts",
     "final_scores",
@@ -83,6 +84,7 @@ __all__ = [
     "learning_curve",
     "load_runs",
     "probability_of_improvement",
+    "retention",
     "solved_returns",
     "summarize",
     "summary_table",
@@ -538,6 +540,56 @@ def _solved_at(run: RunResults, solved_return: float | None) -> int | None:
         if row["return"] >= solved_return or row["eval_return"] >= solved_return:
             return int(row["episode"])
     return None
+
+
+@dataclass(frozen=True)
+class Retention:
+    """Whether a run keeps what it learned (the Acrobot collapse criterion, docs/acrobot.md).
+
+    Attributes:
+        reach: the evaluation return that counts as having learned the task.
+        floor: the lowest evaluation return allowed afterwards.
+        reached_at: episode of the first evaluation ``>= reach``; ``None`` if none.
+        worst_after: the lowest evaluation after ``reached_at``; ``None`` if there is none.
+        evaluations_after: how many evaluations came after ``reached_at``.
+    """
+
+    reach: float
+    floor: float
+    reached_at: int | None
+    worst_after: float | None
+    evaluations_after: int
+
+    @property
+    def held(self) -> bool | None:
+        """``True``: every later evaluation stayed ``>= floor``; ``None``: never reached."""
+        if self.reached_at is None:
+            return None
+        return self.worst_after is None or self.worst_after >= self.floor
+
+
+def retention(run: RunResults, reach: float, floor: float) -> Retention:
+    """Once an evaluation return reaches ``reach``, do all later ones stay ``>= floor``?
+
+    Examples:
+        >>> rows = [{"episode": e, "eval_return": r} for e, r in [(5, -500.0), (10, -140.0),
+        ...         (15, -200.0), (20, -480.0)]]
+        >>> r = retention(RunResults(Path("."), None, tuple(rows)), reach=-150, floor=-250)
+        >>> r.reached_at, r.worst_after, r.held
+        (10, -480.0, False)
+    """
+    if floor > reach:
+        raise ValueError(f"floor must be <= reach, got floor={floor} and reach={reach}")
+    evaluations = [
+        (int(row["episode"]), row["eval_return"])
+        for row in run.rows
+        if not math.isnan(row["eval_return"])
+    ]
+    first = next((i for i, (_, value) in enumerate(evaluations) if value >= reach), None)
+    if first is None:
+        return Retention(reach, floor, None, None, 0)
+    later = [value for _, value in evaluations[first + 1 :]]
+    return Retention(reach, floor, evaluations[first][0], min(later, default=None), len(later))
 
 
 def _last_value(run: RunResults, column: str) -> float:
