@@ -15,6 +15,10 @@ snapshot's model on one fixed set of real data, the newest snapshot's real repla
 - the same recall for the models Thompson sampling draws at the run's ``λ`` (one draw per
   window and step, as the model env does).
 
+With ``--baggings`` it also refits E-SINDy on the newest snapshot's data with fresh bootstrap
+bags (pysindy's draws) and fresh Poisson bags, against the run's own model (Poisson bags kept
+between fits since the first episode), and reports E-SINDy's own error and recall for each.
+
 Run: ``python examples/acrobot_model_drift.py /work/runs15/snap/baseline/seed0 --config
 /work/runs15/baseline/seed0/config.yaml``.
 """
@@ -27,6 +31,7 @@ import tempfile
 from pathlib import Path
 
 import torch
+from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from torchrl_oscar.tasks import get_task
@@ -84,6 +89,7 @@ def main() -> None:
     parser.add_argument("--config", type=Path, required=True)
     parser.add_argument("--horizon", type=int, default=20)
     parser.add_argument("--draws", type=int, default=5, help="Thompson draws per window")
+    parser.add_argument("--baggings", action="store_true", help="refit with fresh bags too")
     args = parser.parse_args()
     cfg = OmegaConf.load(args.config)
     task = get_task(cfg.env.name)
@@ -139,6 +145,30 @@ def main() -> None:
             f"| {snapshot.name[2:]} | {float(sindy_err / persistence):.3g} | "
             f"{float(centre_err / persistence):.3g} | {recall / n:.2f} | "
             f"{sampled / (n * args.draws):.2f} |"
+        )
+
+    if args.baggings:
+        compare_baggings(cfg, newest, obs, action, nxt, near, windows, persistence)
+
+
+def compare_baggings(cfg, newest, obs, action, nxt, near, windows, persistence) -> None:
+    """E-SINDy's own near-goal error and open-loop recall: the run's model against fresh fits
+    on the same data with bootstrap and with Poisson bags."""
+    task = get_task(cfg.env.name)
+    models = {"run's model (Poisson bags kept since episode 1)": newest.sindy}
+    for bagging in ("bootstrap", "poisson"):
+        fresh = instantiate(cfg.algo.sindy, bagging=bagging)(
+            library=task.library, n_states=task.obs_dim, seed=cfg.seed
+        )
+        models[f"fresh fit, {bagging} bags"] = fresh.fit(obs, action, nxt)
+    print("\n| E-SINDy | active terms | error / persistence near goal | goal recall |")
+    print("|---|---|---|---|")
+    for name, sindy in models.items():
+        error = (sindy.predict(obs[near], action[near]) - nxt[near]).pow(2).mean() / persistence
+        recall = sum(rollout_reaches_goal(task, sindy.predict, s, a) for s, a in windows)
+        print(
+            f"| {name} | {sindy.n_active_terms} | {float(error):.3g} | "
+            f"{recall / max(1, len(windows)):.2f} |"
         )
 
 
