@@ -28,6 +28,7 @@ sampler:                   # the model sampler; called with (ball, scale, seed)
   _target_: torchrl_oscar.ModelSampler
   _partial_: true
   mode: thompson
+  null_space: keep         # keep | drop: no noise along directions no datum excites (docs/acrobot.md)
 model_env:
   resample: step           # fresh models every imagined step (the paper) or once per episode
   acting_model: true       # act on a different sampled model m' (Algorithm 2, lines 21-25)

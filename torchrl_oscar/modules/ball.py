@@ -141,7 +141,34 @@ class ConfidenceBall(nn.Module):
                 self._cache[name] = cholesky_solve_right(self.cross, self._cached("factor"))
             elif name == "inverse_factor":
                 self._cache[name] = inverse_lower_factor(self._cached("factor"))
+            elif name == "gram_eigh":
+                self._cache[name] = _excited_eigh(self.gram)
+            elif name == "span_inverse_factor":
+                values, vectors, excited = self._cached("gram_eigh")
+                if bool(excited.all()):
+                    self._cache[name] = self._cached("inverse_factor")
+                else:
+                    weights = excited / (values + self.ridge).sqrt()
+                    self._cache[name] = weights.unsqueeze(1) * vectors.T
         return self._cache[name]
+
+    @property
+    def unexcited_directions(self) -> torch.Tensor:
+        """Orthonormal directions ``[d, k]`` of the feature space no datum has excited:
+        ``Λ v = 0`` numerically (eigenvalue below ``UNEXCITED_RTOL`` × the largest). They come
+        from identities of the library on the states the task can reach (e.g.
+        ``cos²θ + sin²θ = 1``): every datum's features are orthogonal to them, so a model's
+        coefficients along them change no prediction there."""
+        _, vectors, excited = self._cached("gram_eigh")
+        return vectors[:, excited == 0]
+
+    @property
+    def span_inverse_factor(self) -> torch.Tensor:
+        """Like :attr:`inverse_factor`, restricted to the excited span: rows ``z F`` with
+        ``z ~ N(0, I)`` have covariance ``(Λ + αI)⁻¹`` projected onto the range of ``Λ``
+        (zero along :attr:`unexcited_directions`). Equals :attr:`inverse_factor` when every
+        direction is excited."""
+        return self._cached("span_inverse_factor")
 
     def _factor_and_center(self) -> tuple[torch.Tensor, torch.Tensor]:
         return self._cached("factor"), self._cached("center")
@@ -200,3 +227,14 @@ class ConfidenceBall(nn.Module):
             f"n_features={self.n_features}, n_states={self.n_states}, ridge={self.ridge}, "
             f"count={int(self.count)}"
         )
+
+
+#: eigenvalues of Λ below this fraction of its largest eigenvalue count as zero
+UNEXCITED_RTOL = 1e-9
+
+
+def _excited_eigh(gram: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Eigenvalues, eigenvectors (columns) and a 0/1 mask of the excited ones of ``Λ``."""
+    values, vectors = torch.linalg.eigh(gram)
+    largest = values.max().clamp_min(torch.finfo(values.dtype).tiny)
+    return values, vectors, (values > UNEXCITED_RTOL * largest).to(values.dtype)

@@ -13,9 +13,11 @@ from tensordict.utils import NestedKey
 from torchrl_oscar.linalg import sample_gaussian_rows
 from torchrl_oscar.modules.ball import ConfidenceBall
 
-__all__ = ["ModelSampler", "SamplingMode"]
+__all__ = ["NULL_SPACES", "ModelSampler", "NullSpace", "SamplingMode"]
 
 SamplingMode = Literal["thompson", "fixed", "center"]
+NullSpace = Literal["keep", "drop"]
+NULL_SPACES: tuple[str, ...] = ("keep", "drop")
 
 
 class ModelSampler(TensorDictModuleBase):
@@ -31,6 +33,13 @@ class ModelSampler(TensorDictModuleBase):
         ball: the confidence ball (read at every call, so refits are picked up).
         scale: the ball scale ``λ >= 0``.
         mode: see above.
+        null_space: what the draws do along the ball's unexcited directions (features no
+            datum excites, :attr:`ConfidenceBall.unexcited_directions`, e.g. from
+            ``cos² + sin² = 1``). ``"keep"`` (the paper's formula): the full
+            ``(Λ + αI)⁻¹``, variance ``β / α`` along them, which moves no prediction on the
+            reachable states but dominates ``vec(W)`` in the networks' input. ``"drop"``: no
+            noise along them (the draws differ from ``Ŵ`` only where the data constrain the
+            model). Identical draws when every direction is excited. See docs/acrobot.md.
         out_key: where :meth:`forward` writes ``W`` (shape ``[*batch, p_S, d]``).
         dtype: dtype of the draws; the centre and the factor are computed in float64 by
             the ball and only cast, so float32 sampling stays accurate at cond ~1e9.
@@ -50,6 +59,7 @@ class ModelSampler(TensorDictModuleBase):
         scale: float,
         *,
         mode: SamplingMode = "thompson",
+        null_space: NullSpace = "keep",
         out_key: NestedKey = "W",
         dtype: torch.dtype = torch.float32,
         seed: int | None = None,
@@ -63,9 +73,12 @@ class ModelSampler(TensorDictModuleBase):
             raise ValueError(f"ball scale (lambda) must be a finite number >= 0, got {scale!r}")
         if mode not in ("thompson", "fixed", "center"):
             raise ValueError(f"mode must be 'thompson', 'fixed' or 'center', got {mode!r}")
+        if null_space not in NULL_SPACES:
+            raise ValueError(f"null_space must be one of {NULL_SPACES}, got {null_space!r}")
         self.ball = ball
         self.scale = value
         self.mode: SamplingMode = mode
+        self.null_space: NullSpace = null_space
         self.dtype = dtype
         self.in_keys = []
         self.out_keys = [out_key]
@@ -94,14 +107,16 @@ class ModelSampler(TensorDictModuleBase):
         self.generator.manual_seed(int(seed))
 
     def _center_and_inverse_factor(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The ball's centre and ``L⁻¹`` (computed in float64) cast to ``dtype``, cached."""
+        """The ball's centre and ``L⁻¹`` (or its excited-span version, ``null_space="drop"``),
+        computed in float64, cast to ``dtype``, cached."""
         key = (self.ball.version, self.ball.gram.device)
         if self._cast is None or self._cast[0] != key:
-            self._cast = (
-                key,
-                self.ball.center.to(self.dtype),
-                self.ball.inverse_factor.to(self.dtype),
+            factor = (
+                self.ball.span_inverse_factor
+                if self.null_space == "drop"
+                else self.ball.inverse_factor
             )
+            self._cast = (key, self.ball.center.to(self.dtype), factor.to(self.dtype))
         return self._cast[1], self._cast[2]
 
     def sample(self, n: int) -> torch.Tensor:
@@ -119,7 +134,7 @@ class ModelSampler(TensorDictModuleBase):
         return _write_models(self, tensordict, self.out_keys[0])
 
     def extra_repr(self) -> str:
-        return f"scale={self.scale}, mode={self.mode!r}"
+        return f"scale={self.scale}, mode={self.mode!r}, null_space={self.null_space!r}"
 
 
 def _write_models(sampler: ModelSampler, tensordict: TensorDictBase, key: NestedKey):
