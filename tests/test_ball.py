@@ -137,3 +137,61 @@ def test_bad_input() -> None:
         ball.update(torch.zeros(5, 3), torch.tensor([[0.0, 0.0]] * 4 + [[float("inf"), 0.0]]))
     with pytest.raises(ValueError, match=r"weights must be \[..., 2, 3\]"):
         ball.mahalanobis_sq(torch.zeros(2, 3, 2))
+
+
+def _ball_with_an_identity(seed: int = 0) -> tuple[ConfidenceBall, torch.Tensor]:
+    """Features whose 4th column is the sum of the first two: one unexcited direction."""
+    phi, y = _random_data(300, 5, 2, seed)
+    phi[:, 3] = phi[:, 0] + phi[:, 1]
+    ball = ConfidenceBall(n_features=5, n_states=2, ridge=1e-3)
+    ball.update(torch.from_numpy(phi), torch.from_numpy(y))
+    return ball, torch.from_numpy(phi)
+
+
+def test_unexcited_directions_are_the_library_identities() -> None:
+    ball, phi = _ball_with_an_identity()
+    v = ball.unexcited_directions
+    assert v.shape == (5, 1)
+    expected = torch.tensor([1.0, 1.0, 0.0, -1.0, 0.0], dtype=torch.float64) / math.sqrt(3)
+    assert abs(float(v[:, 0] @ expected)) == pytest.approx(1.0, abs=1e-9)
+    assert (phi @ v).abs().max() < 1e-9
+    full, _ = _random_data(300, 5, 2, 1)
+    ball.reset()
+    ball.update(torch.from_numpy(full), torch.zeros(300, 2, dtype=torch.float64))
+    assert ball.unexcited_directions.shape == (5, 0)
+
+
+def test_span_inverse_factor_is_the_shape_projected_onto_the_data_span() -> None:
+    ball, phi = _ball_with_an_identity()
+    factor = ball.span_inverse_factor
+    shape = torch.linalg.inv(ball.precision)  # dense reference
+    v = ball.unexcited_directions
+    projector = torch.eye(5, dtype=torch.float64) - v @ v.T
+    torch.testing.assert_close(factor.T @ factor, projector @ shape @ projector)
+    # along every datum the spread is the full ball's: predictions on the data do not change
+    torch.testing.assert_close(
+        ((phi @ factor.T) ** 2).sum(1), ((phi @ shape) * phi).sum(1), rtol=1e-9, atol=1e-12
+    )
+    # nothing is unexcited: exactly the Cholesky inverse factor
+    full, y = _random_data(300, 5, 2, 1)
+    other = ConfidenceBall(n_features=5, n_states=2)
+    other.update(torch.from_numpy(full), torch.from_numpy(y))
+    assert torch.equal(other.span_inverse_factor, other.inverse_factor)
+
+
+def test_acrobot_library_has_three_exact_identities_on_real_states() -> None:
+    """cos²θ + sin²θ = 1 for both angles (and one more identity among the library's products):
+    real Acrobot data never excite these directions and excite every other one."""
+    from torchrl_oscar import get_task, make_env
+
+    env = make_env("acrobot", seed=0)
+    td = env.rollout(2000, break_when_any_done=False)  # random torques
+    task = get_task("acrobot")
+    phi = task.library.double()(torch.cat([td["observation"], td["action"]], -1).double())
+    ball = ConfidenceBall(phi.shape[1], task.obs_dim, ridge=1e-3)
+    ball.update(phi, td["next", "observation"].double())
+    v = ball.unexcited_directions
+    assert v.shape[1] == 3
+    assert (phi @ v).abs().max() < 1e-6  # exact up to the float32 observations
+    values = torch.linalg.eigvalsh(ball.gram)
+    assert values[3] > 1e6 * values[:3].abs().max()  # a wide gap to the excited directions

@@ -96,3 +96,35 @@ def test_bad_mode_and_count(ball: ConfidenceBall) -> None:
         ModelSampler(ball, scale=0.1, mode="optimistic")
     with pytest.raises(ValueError, match="number of models"):
         ModelSampler(ball, scale=0.1).sample(0)
+
+
+def test_null_space_drop_is_the_keep_draw_when_everything_is_excited(ball) -> None:
+    keep = ModelSampler(ball, scale=0.3, seed=4, dtype=torch.float64).sample(64)
+    drop = ModelSampler(ball, scale=0.3, seed=4, dtype=torch.float64, null_space="drop")
+    assert torch.equal(drop.sample(64), keep)
+
+
+def test_null_space_drop_covariance_against_its_expectation() -> None:
+    rng = np.random.default_rng(3)
+    phi = rng.standard_normal((400, 5))
+    phi[:, 3] = phi[:, 0] + phi[:, 1]  # an identity: one unexcited direction
+    b = ConfidenceBall(n_features=5, n_states=2, ridge=1e-3)
+    b.update(torch.from_numpy(phi), torch.from_numpy(phi[:, :2]))
+    lam, n = 0.2, 60_000
+    sampler = ModelSampler(b, scale=lam, mode="fixed", null_space="drop", dtype=torch.float64)
+    delta = (sampler.sample(n) - b.center).reshape(-1, 5)
+    v = b.unexcited_directions
+    assert (delta @ v).abs().max() < 1e-9  # no noise along the identity
+    projector = torch.eye(5, dtype=torch.float64) - v @ v.T
+    expected = lam * projector @ torch.linalg.inv(b.precision) @ projector
+    cov = delta.T @ delta / delta.shape[0]
+    scale = expected.diagonal().sqrt()
+    tol = 6 * math.sqrt(2 / delta.shape[0])  # on the correlation scale
+    assert ((cov - expected) / (scale[:, None] * scale[None, :])).abs().max() < tol
+    keep = ModelSampler(b, scale=lam, mode="fixed", dtype=torch.float64).sample(256) - b.center
+    assert keep.flatten(1).norm(dim=1).mean() > 10 * delta.reshape(n, -1).norm(dim=1).mean()
+
+
+def test_bad_null_space(ball: ConfidenceBall) -> None:
+    with pytest.raises(ValueError, match=r"null_space must be one of \('keep', 'drop'\)"):
+        ModelSampler(ball, scale=0.1, null_space="project")

@@ -156,9 +156,11 @@ class ConfidenceBall(nn.Module):
     def unexcited_directions(self) -> torch.Tensor:
         """Orthonormal directions ``[d, k]`` of the feature space no datum has excited:
         ``Λ v = 0`` numerically (eigenvalue below ``UNEXCITED_RTOL`` × the largest). They come
-        from identities of the library on the states the task can reach (e.g.
-        ``cos²θ + sin²θ = 1``): every datum's features are orthogonal to them, so a model's
-        coefficients along them change no prediction there."""
+        from identities of the library on the states the task reaches (Acrobot's
+        ``cos²θ + sin²θ = 1``, exact) or near-identities on the range the data cover
+        (MountainCar's ``sin v ≈ v`` for ``|v| ≤ 0.07``): every datum's features are
+        (nearly) orthogonal to them, so a model's coefficients along them change (almost) no
+        prediction there, and the ball's shape along them is the prior's, ``1 / α``."""
         _, vectors, excited = self._cached("gram_eigh")
         return vectors[:, excited == 0]
 

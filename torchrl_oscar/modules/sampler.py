@@ -36,8 +36,8 @@ class ModelSampler(TensorDictModuleBase):
         null_space: what the draws do along the ball's unexcited directions (features no
             datum excites, :attr:`ConfidenceBall.unexcited_directions`, e.g. from
             ``cos² + sin² = 1``). ``"keep"`` (the paper's formula): the full
-            ``(Λ + αI)⁻¹``, variance ``β / α`` along them, which moves no prediction on the
-            reachable states but dominates ``vec(W)`` in the networks' input. ``"drop"``: no
+            ``(Λ + αI)⁻¹``, variance ``β / α`` along them, which moves (almost) no prediction
+            on the data but dominates ``vec(W)`` in the networks' input. ``"drop"``: no
             noise along them (the draws differ from ``Ŵ`` only where the data constrain the
             model). Identical draws when every direction is excited. See docs/acrobot.md.
         out_key: where :meth:`forward` writes ``W`` (shape ``[*batch, p_S, d]``).
