@@ -164,6 +164,11 @@ def test_unknown_group_options_name_the_allowed_ones() -> None:
             r"algo.updates_per_real_step=1 is invalid: must be 0 when algo.model_in_state=true",
         ),
         ("algo.model_env.on_limits=stop", r"algo.model_env.on_limits='stop' is invalid: allowed"),
+        (
+            "algo.sampler.null_space=project",
+            r"null_space='project' is invalid: allowed: keep, drop",
+        ),
+        ("algo.freeze_model_after=-1", r"algo.freeze_model_after=-1 is invalid: must be an int"),
         ("algo=sindy_sac +algo.ball.scale=0.1", r"algo sindy_sac samples no models"),
         ("algo=sac algo.model_in_state=true", r"algo.model_in_state=True is invalid: needs a"),
         (

@@ -1,9 +1,11 @@
-"""Slow learning test (``make test-slow``): OSCAR solves MountainCar within the paper's budget."""
+"""Slow learning tests (``make test-slow``): OSCAR solves MountainCar within the paper's budget
+and keeps the Acrobot goal once it has reached it."""
 
 from __future__ import annotations
 
 import pytest
 
+from torchrl_oscar.analysis import load_runs, retention
 from torchrl_oscar.results import read_run
 from torchrl_oscar.training import compose, run
 
@@ -29,3 +31,28 @@ def test_oscar_reaches_return_90_on_mountaincar(tmp_path, record_property) -> No
     record_property("episodes_to_return_90", solved[0] if solved else None)
     print(f"OSCAR MountainCar seed 0: returns {summary.returns}")
     assert solved, f"no episode reached 90 within {len(rows)} episodes: {summary.returns}"
+
+
+@pytest.mark.slow
+def test_oscar_keeps_the_acrobot_goal_once_it_has_reached_it(tmp_path, record_property) -> None:
+    """The Acrobot collapse (docs/acrobot.md): with the paper's settings and the ball's noise
+    along unexcited directions kept (``algo.sampler.null_space=keep``), seeds 0–2 all reach an
+    evaluation return >= -150 and then fall to -500 within 60 episodes; with the default
+    (``drop`` on Acrobot) every seed that reaches it stays >= -250 at every later evaluation."""
+    cfg = compose(
+        [
+            "env=acrobot",
+            "algo=oscar",
+            "seed=[0,1,2]",  # three seeds in one process (~30 min on one core)
+            "episodes=60",
+            "progress=false",
+            "logger=none",
+            f"run_dir={tmp_path}",
+        ]
+    )
+    run(cfg)
+    results = {r.seed: retention(r, reach=-150, floor=-250) for r in load_runs([tmp_path])}
+    record_property("retention", {k: (r.reached_at, r.worst_after) for k, r in results.items()})
+    reached = {k: r for k, r in results.items() if r.held is not None}
+    assert len(reached) >= 2, f"fewer than 2 of 3 seeds reached -150: {results}"
+    assert all(r.held for r in reached.values()), f"a seed forgot the goal: {results}"

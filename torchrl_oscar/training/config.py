@@ -18,6 +18,7 @@ from torchrl_oscar.agents.sac import PRECISIONS
 from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.envs.model_env import ON_LIMITS
 from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
+from torchrl_oscar.modules.sampler import NULL_SPACES
 from torchrl_oscar.tasks import TASK_NAMES
 
 __all__ = [
@@ -185,6 +186,9 @@ def validate(cfg: DictConfig) -> None:
         _positive_float(cfg, "algo.ball.ridge")
         if kind == "ensemble":
             _positive_float(cfg, "algo.ball.scale", allow_zero=True)
+            null_space = OmegaConf.select(cfg, "algo.sampler.null_space", default="keep")
+            if null_space not in NULL_SPACES:
+                _fail("algo.sampler.null_space", null_space, f"allowed: {', '.join(NULL_SPACES)}")
         elif OmegaConf.select(cfg, "algo.ball.scale") is not None:
             _fail("algo.ball.scale", cfg.algo.ball.scale, f"algo {cfg.algo.name} samples no models")
         fixed, per_step = cfg.algo.imagined_steps, cfg.algo.imagined_steps_per_real_step
