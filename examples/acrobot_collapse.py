@@ -84,7 +84,7 @@ def main() -> None:
     args = parser.parse_args()
     groups = {}
     for pair in args.runs:
-        name, _, root = pair.partition("=")
+        name, _, root = pair.rpartition("=")
         groups[name] = sorted(load_runs([root]), key=lambda r: r.seed)
 
     print(f"| run | seed | episodes | first eval >= {args.reach:g} | worst eval after | held |")

@@ -181,6 +181,8 @@ def validate(cfg: DictConfig) -> None:
         _positive_int(cfg, "algo.batch_size")
     if kind != "none":
         _positive_int(cfg, "algo.imagined_batch")
+        if kind == "ensemble" and OmegaConf.select(cfg, "algo.real_fraction") is not None:
+            _positive_float(cfg, "algo.real_fraction", allow_zero=True)
         if OmegaConf.select(cfg, "algo.freeze_model_after") is not None:
             _positive_int(cfg, "algo.freeze_model_after")
         _positive_float(cfg, "algo.ball.ridge")

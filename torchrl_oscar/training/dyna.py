@@ -417,6 +417,7 @@ def _imagine(
 
     env, batch_size = group.model_env, cfg.algo.batch_size if "batch_size" in cfg.algo else None
     buffers = [s.c.imagined_buffer for s in seeds]
+    real = _RealRows(seeds, cfg) if cfg.algo.get("real_fraction", 0.0) else None
     td = env.reset()
     for step in range(total):
         stepping = tuple(n > step for n in n_steps)
@@ -427,7 +428,8 @@ def _imagine(
         step_means = _imagined_step_means(task, transition, with_progress=len(names) > 4)
         sums += step_means if weight is None else step_means * weight
         if buffers[0] is None:  # OSCAR: the imagined batch is consumed directly
-            group.learner.update(transition, active=weight)
+            batch = transition if real is None else real.mixed_into(transition, stepping)
+            group.learner.update(batch, active=weight)
             continue
         # SINDy-SAC: store, then train from the imagined buffers
         for slot, buffer in enumerate(buffers):
@@ -444,6 +446,31 @@ def _imagine(
             out[slot] = {f"imagined/{name}": m[slot] for name, m in zip(names, means, strict=True)}
             out[slot]["imagined/steps"] = float(n)
     return out
+
+
+class _RealRows:
+    """Real transitions for OSCAR's SAC updates (``algo.real_fraction``, a deviation from
+    Algorithm 2, whose updates are imagined only): each real row carries the ball centre
+    ``Ŵ`` as its model, the input the policy acts on in the real environment."""
+
+    def __init__(self, seeds: list[_Seed], cfg: DictConfig) -> None:
+        self.n = max(1, round(cfg.algo.real_fraction * cfg.algo.imagined_batch))
+        self.buffers = [s.c.real_buffer for s in seeds]
+        dtype = seeds[0].c.sampler.dtype
+        self.centers = torch.stack([s.c.ball.center.to(dtype) for s in seeds])  # [K, p, d]
+
+    def mixed_into(self, transition: TensorDictBase, stepping: tuple[bool, ...]) -> TensorDictBase:
+        rows = _batch_per_seed(self.buffers, stepping, self.n)
+        model = self.centers.unsqueeze(1).expand(-1, self.n, -1, -1).to(rows.device)
+        rows.set("W", model)
+        rows.set(("next", "W"), model)
+        keys = ["observation", "W", "action", ("next", "observation"), ("next", "W")]
+        keys += [("next", "reward"), ("next", "terminated")]
+        imagined = transition.select(*keys)
+        rows = rows.select(*keys).to(imagined.device)
+        for key in (("next", "reward"),):
+            rows.set(key, rows.get(key).to(imagined.get(key).dtype))
+        return torch.cat([imagined, rows], dim=1)
 
 
 def _imagined_step_means(
