@@ -13,16 +13,22 @@ import shutil
 import signal
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pandas as pd
 import pytest
 import torch
+from tensordict import TensorDict
+from torchrl.envs import ExplorationType, set_exploration_type
 from training_utils import tiny, train_cli, wait_for_rows
 
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
+from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training import ConfigError, compose, run
 from torchrl_oscar.training.checkpointing import CHECKPOINT_DIR, latest_checkpoint
 from torchrl_oscar.training.config import validate
+from torchrl_oscar.training.dyna import NEAR_GOAL, _imagined_step_means, _RealRows
+from torchrl_oscar.training.factories import REAL_KEYS, make_seed_group
 
 
 @pytest.mark.parametrize(
@@ -326,11 +332,6 @@ def test_sigkill_at_random_moments_then_resume_gives_the_uninterrupted_rows(tmp_
 
 
 def test_imagined_step_means_count_goals_limit_exits_and_progress_per_seed() -> None:
-    from tensordict import TensorDict
-
-    from torchrl_oscar.tasks import get_task
-    from torchrl_oscar.training.dyna import NEAR_GOAL, _imagined_step_means
-
     task = get_task("acrobot")
     hanging = [1.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # height -2, progress 0
     upright = [-1.0, 0.0, 1.0, 0.0, 0.0, 0.0]  # height 2: goal
@@ -364,3 +365,32 @@ def test_a_frozen_model_stops_refitting_and_feeding_the_ball(tmp_path) -> None:
     assert "model/one_step_error_ratio" in frozen.last_metrics
     with pytest.raises(ConfigError, match="freeze_model_after"):
         validate(compose(tiny("oscar", "acrobot", tmp_path / "c", "algo.freeze_model_after=0")))
+
+
+def test_real_fraction_adds_real_rows_that_carry_the_ball_centre(tmp_path) -> None:
+    cfg = compose(tiny("oscar", "acrobot", tmp_path, "algo.real_fraction=0.25"))
+    validate(cfg)
+    group = make_seed_group([cfg], get_task("acrobot"))
+    c = group.seeds[0]
+    episode = c.env.rollout(60, break_when_any_done=False)
+    c.real_buffer.extend(episode.select(*REAL_KEYS))
+    features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
+    c.ball.update(features, episode["next", "observation"].double())
+    real = _RealRows([SimpleNamespace(c=c)], cfg)
+    assert real.n == 2  # 0.25 x imagined_batch 8
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        td = group.imagine_policy(group.model_env.reset())
+        transition, _ = group.model_env.step_and_maybe_reset(td)
+    batch = real.mixed_into(transition, (True,))
+    assert batch.batch_size == (1, 8 + 2)
+    rows = batch[0, 8:]
+    center = c.ball.center.float()
+    assert torch.equal(rows["W"], center.expand(2, *center.shape))
+    assert torch.equal(rows["next", "W"], rows["W"])
+    seen = {tuple(o.tolist()) for o in episode["observation"]}
+    assert all(tuple(o.tolist()) in seen for o in rows["observation"])  # real states
+    assert torch.equal(batch[0, :8]["observation"], transition[0]["observation"])
+    group.learner.update(batch)
+    assert all(math.isfinite(v) for v in group.learner.pop_metrics()[0].values())
+    with pytest.raises(ConfigError, match="algo.real_fraction=-0.1 is invalid"):
+        validate(compose(tiny("oscar", "acrobot", tmp_path, "algo.real_fraction=-0.1")))
