@@ -5,8 +5,11 @@ ball, ``N(Ŵ, β (Λ + αI)⁻¹)`` with ``β ~ U[0, λ]``; in the real environm
 evaluation) it is the ball centre ``Ŵ`` itself. This script loads one seed's checkpoints
 (``SNAPSHOTS/ep<N>/``) and plays the *real* environment with the deterministic policy under
 three inputs: the centre (what evaluation does), one sampled model per episode, and a fresh
-sampled model every step (what imagination does). It also reports how far the sampled models
-lie from the centre, ``‖W − Ŵ‖`` against ``‖Ŵ‖``.
+sampled model every step (what imagination does). It also plays the same policy, from the
+same start states, *in the model* (the centre, and a fresh sampled model every step, as the
+model env does): a policy that keeps its model return while its real return falls is
+exploiting the model's errors. And it reports how far the sampled models lie from the centre,
+``‖W − Ŵ‖`` against ``‖Ŵ‖``.
 
 Run: ``python examples/acrobot_policy_inputs.py /work/runs15/snap/baseline/seed1 --config
 /work/runs15/baseline/seed1/config.yaml``.
@@ -49,6 +52,29 @@ def play(c, mode: str, seed: int) -> float:
     return total
 
 
+@torch.no_grad()
+def play_in_model(c, sampled: bool, seed: int) -> float:
+    """The same episode in the model: ``s' = W φ(s, a)`` (renormalised), the task's reward,
+    goal and Table-1 limits; the policy acts on ``s ‖ Ŵ`` as in the real env."""
+    env, task = c.eval_env, c.task
+    env.set_seed(seed)
+    td = env.reset()
+    state, center = td["observation"], c.ball.center.to(td["W_acting"].dtype)
+    total = 0.0
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(env.max_steps):
+            td["observation"] = state
+            action = c.policy(td)["action"]
+            model = c.sampler.sample(1)[0].to(center.dtype) if sampled else center
+            phi = c.library(torch.cat([state, action], -1).double()).to(center.dtype)
+            nxt = task.renormalize(phi @ model.T)
+            total += float(task.reward(state, action, nxt))
+            if task.terminated(nxt).item() or task.out_of_limits(nxt).item():
+                break
+            state = nxt
+    return total
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("snapshots", type=Path)
@@ -61,15 +87,20 @@ def main() -> None:
         key=lambda p: int(p.name[2:]),
     )
     print(
-        "| after episode | " + " | ".join(f"return, {m}" for m in MODES) + " | ‖W − Ŵ‖ / ‖Ŵ‖ |"
+        "| after episode | "
+        + " | ".join(f"real return, {m}" for m in MODES)
+        + " | model return, centre | model return, sampled per step | ‖W − Ŵ‖ / ‖Ŵ‖ |"
     )
-    print("|---|" + "---|" * (len(MODES) + 1))
+    print("|---|" + "---|" * (len(MODES) + 3))
     for snapshot in snapshots:
         c = load_snapshot(cfg, snapshot)
         torch.manual_seed(0)
         cells = []
         for mode in MODES:
             returns = [play(c, mode, 1_000 + k) for k in range(args.episodes)]
+            cells.append(f"{sum(returns) / len(returns):.0f}")
+        for sampled in (False, True):
+            returns = [play_in_model(c, sampled, 1_000 + k) for k in range(args.episodes)]
             cells.append(f"{sum(returns) / len(returns):.0f}")
         center = c.ball.center
         draws = c.sampler.sample(256).to(center.dtype)

@@ -7,6 +7,7 @@ freeze_model_after: null   # episode after which SINDy and the ball stop learnin
 imagined_batch: 512        # b: imagined environments per step (= SAC batch)
 imagined_steps: 5000       # N_m imagined steps (one SAC update each) per real episode
 imagined_steps_per_real_step: null  # alternative to imagined_steps: N_m = this x episode length
+imagined_buffer_size: 0    # 0: the imagined batch is consumed directly (the paper); >0: replayed
 real_fraction: 0.0         # real transitions (with W = the ball centre) added to each update, x b
 eval_every: 5              # episodes between evaluations of the deterministic policy
 eval_episodes: 1

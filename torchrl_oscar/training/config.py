@@ -215,6 +215,8 @@ def validate(cfg: DictConfig) -> None:
             )
     if kind == "center":
         _positive_int(cfg, "algo.imagined_buffer_size")
+    elif kind == "ensemble" and OmegaConf.select(cfg, "algo.imagined_buffer_size") is not None:
+        _positive_int(cfg, "algo.imagined_buffer_size", allow_zero=True)
     for key in ("actor_lr", "critic_lr", "alpha_lr", "alpha_init"):
         _positive_float(cfg, f"algo.sac.{key}")
     for key in ("gamma", "tau"):

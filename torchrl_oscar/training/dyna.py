@@ -355,15 +355,14 @@ def _collect_episodes(
         s.metrics.update(_critic_on_real_episode(group.learner, s.c.slot, data, algo.sac.gamma))
 
 
-def _batch_per_seed(buffers: list, ready: Sequence[bool], n: int) -> TensorDictBase:
+def _batch_per_seed(
+    buffers: list, ready: Sequence[bool], n: int, keys: Sequence = REAL_KEYS
+) -> TensorDictBase:
     """``[K, n]``: a batch from each ready seed's buffer; a seed that sits the update out gets
     a batch borrowed from a ready one (same shapes; its update is masked out)."""
     lender = buffers[list(ready).index(True)]
     return torch.stack(
-        [
-            (b if r else lender).sample(n).select(*REAL_KEYS)
-            for b, r in zip(buffers, ready, strict=True)
-        ]
+        [(b if r else lender).sample(n).select(*keys) for b, r in zip(buffers, ready, strict=True)]
     )
 
 
@@ -415,8 +414,10 @@ def _imagine(
             masks[flags] = None if all(flags) else torch.tensor(flags, device=device)
         return masks[flags]
 
-    env, batch_size = group.model_env, cfg.algo.batch_size if "batch_size" in cfg.algo else None
-    buffers = [s.c.imagined_buffer for s in seeds]
+    env, buffers = group.model_env, [s.c.imagined_buffer for s in seeds]
+    # SINDy-SAC samples its own batch size; OSCAR with a buffer samples the imagined batch
+    batch_size = cfg.algo.get("batch_size", cfg.algo.imagined_batch)
+    stored = list(REAL_KEYS) + (["W", ("next", "W")] if cfg.algo.model_in_state else [])
     real = _RealRows(seeds, cfg) if cfg.algo.get("real_fraction", 0.0) else None
     td = env.reset()
     for step in range(total):
@@ -431,13 +432,16 @@ def _imagine(
             batch = transition if real is None else real.mixed_into(transition, stepping)
             group.learner.update(batch, active=weight)
             continue
-        # SINDy-SAC: store, then train from the imagined buffers
+        # SINDy-SAC (and OSCAR with algo.imagined_buffer_size): store, then train from the
+        # imagined buffers
         for slot, buffer in enumerate(buffers):
             if stepping[slot]:
-                buffer.extend(transition[slot].select(*REAL_KEYS))
+                buffer.extend(transition[slot].select(*stored))
         ready = tuple(f and len(b) >= batch_size for f, b in zip(stepping, buffers, strict=True))
         if any(ready):
-            batch = _batch_per_seed(buffers, ready, batch_size)
+            batch = _batch_per_seed(buffers, ready, batch_size, stored)
+            if real is not None:
+                batch = real.mixed_into(batch, ready)
             group.learner.update(batch, active=mask_of(ready))
     counts = torch.tensor(n_steps, device=device).clamp_min(1)
     means = (sums / counts).tolist()

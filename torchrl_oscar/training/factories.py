@@ -199,7 +199,7 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
         ball = ConfidenceBall(library.n_features, task.obs_dim, ridge=algo.ball.ridge).to(device)
         scale = algo.ball.scale if kind == "ensemble" else 0.0  # SINDy-SAC: the centre only
         sampler = instantiate(algo.sampler)(ball, scale=scale, seed=cfg.seed + 1)
-        if kind == "center":
+        if algo.get("imagined_buffer_size", 0):  # SINDy-SAC; OSCAR only when asked
             imagined = make_replay_buffer(algo.imagined_buffer_size, device=device)
     if algo.model_in_state:
         env = env.append_transform(BallCenterTransform(ball))
