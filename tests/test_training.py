@@ -27,7 +27,7 @@ from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training import ConfigError, compose, run
 from torchrl_oscar.training.checkpointing import CHECKPOINT_DIR, latest_checkpoint
 from torchrl_oscar.training.config import validate
-from torchrl_oscar.training.dyna import NEAR_GOAL, _imagined_step_means, _RealRows
+from torchrl_oscar.training.dyna import NEAR_GOAL, _imagine, _imagined_step_means, _RealRows
 from torchrl_oscar.training.factories import REAL_KEYS, make_seed_group
 
 
@@ -394,3 +394,22 @@ def test_real_fraction_adds_real_rows_that_carry_the_ball_centre(tmp_path) -> No
     assert all(math.isfinite(v) for v in group.learner.pop_metrics()[0].values())
     with pytest.raises(ConfigError, match="algo.real_fraction=-0.1 is invalid"):
         validate(compose(tiny("oscar", "acrobot", tmp_path, "algo.real_fraction=-0.1")))
+
+
+def test_oscar_can_replay_imagined_transitions_with_their_models(tmp_path) -> None:
+    overrides = tiny("oscar", "acrobot", tmp_path, "algo.imagined_buffer_size=500")
+    summary = run(compose(overrides))
+    assert math.isfinite(summary.last_metrics["loss/qvalue"])
+    manifest = json.loads((latest_checkpoint(tmp_path) / "manifest.json").read_text())
+    assert "imagined_buffer" in manifest["components"]  # it is checkpointed, so resumable
+    group = make_seed_group([compose(overrides)], get_task("acrobot"))
+    c = group.seeds[0]
+    assert c.imagined_buffer is not None
+    seed = SimpleNamespace(c=c)
+    c.real_buffer.extend(c.env.rollout(60, break_when_any_done=False).select(*REAL_KEYS))
+    _imagine(group, [seed], compose(overrides), [6])
+    stored = c.imagined_buffer[:]
+    assert len(c.imagined_buffer) == 6 * 8  # every imagined step of the b = 8 rows
+    assert stored["W"].shape == (48, *c.ball.center.shape)
+    assert not torch.equal(stored["W"][0], stored["W"][1])  # each row's own sampled model
+    assert torch.equal(stored["next", "W"], stored["W"])
