@@ -75,6 +75,15 @@ def _mean(values: dict[int, float], episodes: range) -> float:
     return float(np.mean(picked)) if picked else float("nan")
 
 
+def _first_fall(run: RunResults, r) -> int | None:
+    """Episode of the first evaluation below ``r.floor`` after ``r.reached_at``."""
+    for row in run.rows:
+        value = row["eval_return"]
+        if row["episode"] > r.reached_at and not math.isnan(value) and value < r.floor:
+            return int(row["episode"])
+    return None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="NAME=ROOT pairs")
@@ -98,6 +107,17 @@ def main() -> None:
                 f"| {name} | {run.seed} | {run.episodes} | {r.reached_at or '-'} | {worst} "
                 f"| {held} |"
             )
+
+    print("\n| run | seeds | reached | held | first evaluation < floor after reaching |")
+    print("|---|---|---|---|---|")
+    for name, runs in groups.items():
+        results = [(run, retention(run, args.reach, args.floor)) for run in runs]
+        falls = [_first_fall(run, r) for run, r in results if r.reached_at is not None]
+        print(
+            f"| {name} | {len(runs)} | {sum(r.reached_at is not None for _, r in results)} | "
+            f"{sum(bool(r.held) for _, r in results)} | "
+            f"{', '.join('-' if f is None else str(f) for f in falls) or '-'} |"
+        )
 
     print("\nDiagnostics, mean over the 5 episodes up to the first success / the 15 after it /")
     print("the last 15 episodes:\n")
