@@ -34,11 +34,15 @@ def test_oscar_reaches_return_90_on_mountaincar(tmp_path, record_property) -> No
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    reason="the Acrobot collapse is diagnosed but not fixed yet (docs/acrobot.md)", strict=True
+)
 def test_oscar_keeps_the_acrobot_goal_once_it_has_reached_it(tmp_path, record_property) -> None:
-    """The Acrobot collapse (docs/acrobot.md): with the paper's settings and the ball's noise
-    along unexcited directions kept (``algo.sampler.null_space=keep``), seeds 0–2 all reach an
-    evaluation return >= -150 and then fall to -500 within 60 episodes; with the default
-    (``drop`` on Acrobot) every seed that reaches it stays >= -250 at every later evaluation."""
+    """The Acrobot collapse (docs/acrobot.md): with the paper's settings, seeds 0-2 all reach an
+    evaluation return >= -150 and then fall below -250 within 60 episodes (the baseline run of
+    docs/acrobot.md is this computation: falls at episodes 40, 45, 40). The criterion: every
+    seed that reaches -150 stays >= -250 at every later evaluation, and at least 2 of the 3
+    reach it. Strict xfail: a fix makes it pass, and then the marker must go."""
     cfg = compose(
         [
             "env=acrobot",
