@@ -48,6 +48,8 @@ def test_smoke_run_of_every_algorithm_on_every_env(algo, env, tmp_path) -> None:
     assert (tmp_path / "config.yaml").exists()
     losses = {k: v for k, v in summary.last_metrics.items() if k.startswith("loss/")}
     assert {"loss/actor", "loss/qvalue"} <= set(losses)
+    assert losses["loss/updates"] >= 1  # the SAC updates so far, a whole number
+    assert losses["loss/updates"] == int(losses["loss/updates"])
     assert all(math.isfinite(v) for v in losses.values()), losses
     if algo != "sac":
         text = (tmp_path / "equations.txt").read_text()

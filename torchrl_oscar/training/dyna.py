@@ -202,9 +202,11 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
                             _write_equations(s, s.episode)
                     if s.c.sindy.is_fitted:
                         s.metrics.update(_model_metrics(s.c))
+            updates = learner.updates
             for s, losses in zip(seeds, learner.pop_metrics(), strict=True):
                 if not s.finished:
                     s.metrics.update(losses)
+                    s.metrics["loss/updates"] = float(updates[s.c.slot])  # SAC updates so far
             # 5. evaluation, logging, results; then the checkpoints, one stop decision for all
             for s in active:
                 _finish_episode(s, cfg, timers[id(s)])
