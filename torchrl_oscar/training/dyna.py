@@ -466,6 +466,8 @@ class _RealRows:
         self.centers = torch.stack([s.c.ball.center.to(dtype) for s in seeds])  # [K, p, d]
 
     def mixed_into(self, transition: TensorDictBase, stepping: tuple[bool, ...]) -> TensorDictBase:
+        """``transition`` ``[K, b]`` with ``n`` real rows per seed appended (``stepping``: the
+        seeds that update; the others borrow rows, their update is masked out)."""
         rows = _batch_per_seed(self.buffers, stepping, self.n)
         model = self.centers.unsqueeze(1).expand(-1, self.n, -1, -1).to(rows.device)
         rows.set("W", model)
@@ -474,9 +476,9 @@ class _RealRows:
         keys += [("next", "reward"), ("next", "terminated")]
         imagined = transition.select(*keys)
         rows = rows.select(*keys).to(imagined.device)
-        for key in (("next", "reward"),):
-            rows.set(key, rows.get(key).to(imagined.get(key).dtype))
-        return torch.cat([imagined, rows], dim=1)
+        reward = ("next", "reward")
+        rows.set(reward, rows.get(reward).to(imagined.get(reward).dtype))
+        return torch.cat([imagined, rows], dim=1)  # [K, b + n]
 
 
 def _imagined_step_means(
