@@ -42,7 +42,9 @@ def test_oscar_keeps_the_acrobot_goal_once_it_has_reached_it(tmp_path, record_pr
     evaluation return >= -150 and then fall below -250 within 60 episodes (the baseline run of
     docs/acrobot.md is this computation: falls at episodes 40, 45, 40). The criterion: every
     seed that reaches -150 stays >= -250 at every later evaluation, and at least 2 of the 3
-    reach it. Strict xfail: a fix makes it pass, and then the marker must go."""
+    reach it. Strict xfail: a fix makes it pass, and then the marker must go. The candidate
+    (``algo.sac.tau=0.05 algo.sampler.null_space=drop``) kept 89 % of the later evaluations,
+    not all, over 100 episodes."""
     cfg = compose(
         [
             "env=acrobot",
