@@ -74,6 +74,9 @@ def test_the_paper_settings_are_the_defaults(
     assert cfg.env.max_steps == get_task(env).hyperparameters.max_episode_steps
     if env == "acrobot":
         assert cfg.algo.imagined_steps_per_real_step == 0.5
+    # the two documented deviations that stop the Acrobot collapse (docs/acrobot.md)
+    assert cfg.algo.sac.tau == (0.05 if env == "acrobot" else 0.005)
+    assert cfg.algo.sampler.null_space == ("drop" if env == "acrobot" else "keep")
     # imagination clips like the real simulator where it has clipping (MountainCar's wall)
     assert cfg.algo.model_env.clamp_physics is (env == "mountaincar")
     if fixed_alpha:
