@@ -408,7 +408,10 @@ def test_oscar_can_replay_imagined_transitions_with_their_models(tmp_path) -> No
     c = group.seeds[0]
     assert c.imagined_buffer is not None
     seed = SimpleNamespace(c=c)
-    c.real_buffer.extend(c.env.rollout(60, break_when_any_done=False).select(*REAL_KEYS))
+    episode = c.env.rollout(60, break_when_any_done=False)
+    c.real_buffer.extend(episode.select(*REAL_KEYS))
+    features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
+    c.ball.update(features, episode["next", "observation"].double())  # a ball to sample from
     _imagine(group, [seed], compose(overrides), [6])
     stored = c.imagined_buffer[:]
     assert len(c.imagined_buffer) == 6 * 8  # every imagined step of the b = 8 rows
