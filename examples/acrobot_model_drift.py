@@ -53,6 +53,12 @@ def load_snapshot(cfg, snapshot: Path):
     return components
 
 
+def snapshot_dirs(folder: Path) -> list[Path]:
+    """The ``ep<N>`` checkpoint folders in ``folder``, by episode."""
+    found = (p for p in folder.iterdir() if re.fullmatch(r"ep\d+", p.name))
+    return sorted(found, key=lambda p: int(p.name[2:]))
+
+
 def episodes_of(buffer) -> list[dict[str, torch.Tensor]]:
     """The real buffer's transitions cut into episodes (stored in order)."""
     data = buffer[: len(buffer)]
@@ -93,10 +99,7 @@ def main() -> None:
     args = parser.parse_args()
     cfg = OmegaConf.load(args.config)
     task = get_task(cfg.env.name)
-    snapshots = sorted(
-        (p for p in args.snapshots.iterdir() if re.fullmatch(r"ep\d+", p.name)),
-        key=lambda p: int(p.name[2:]),
-    )
+    snapshots = snapshot_dirs(args.snapshots)
     newest = load_snapshot(cfg, snapshots[-1])
     episodes = episodes_of(newest.real_buffer)
     obs = torch.cat([e["obs"] for e in episodes])

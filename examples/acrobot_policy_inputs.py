@@ -18,11 +18,10 @@ Run: ``python examples/acrobot_policy_inputs.py /work/runs15/snap/baseline/seed1
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import torch
-from acrobot_model_drift import load_snapshot
+from acrobot_model_drift import load_snapshot, snapshot_dirs
 from omegaconf import OmegaConf
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.utils import step_mdp
@@ -82,10 +81,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=5)
     args = parser.parse_args()
     cfg = OmegaConf.load(args.config)
-    snapshots = sorted(
-        (p for p in args.snapshots.iterdir() if re.fullmatch(r"ep\d+", p.name)),
-        key=lambda p: int(p.name[2:]),
-    )
+    snapshots = snapshot_dirs(args.snapshots)
     print(
         "| after episode | "
         + " | ".join(f"real return, {m}" for m in MODES)
