@@ -49,7 +49,6 @@ def load_snapshot(cfg, snapshot: Path):
         link.symlink_to(snapshot.resolve())
         state: dict = {}
         RunCheckpoint(Path(tmp), components, state, every=1).restore()
-    components.sindy.input_names = state["sindy_input_names"]
     return components
 
 

@@ -49,7 +49,6 @@ def _final_policy_returns(run_dir: Path, episodes: int) -> list[float]:
     c = make_components(cfg, get_task(cfg.env.name))
     state: dict = {}
     assert RunCheckpoint(run_dir, c, state, every=1).restore()
-    c.sindy.input_names = state["sindy_input_names"]
     returns = []
     for k in range(episodes):
         c.eval_env.set_seed(900_000 + k)

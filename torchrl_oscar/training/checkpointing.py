@@ -104,6 +104,7 @@ class RunCheckpoint:
         self._buffers = {"real_buffer": c.real_buffer, "imagined_buffer": c.imagined_buffer}
         parts.update({k: v for k, v in self._buffers.items() if v is not None})
         self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)
+        self._sindy, self._run_state = c.sindy, run_state
         self.run_dir = Path(run_dir)
         _remove_unfinished_saves(self.run_dir / CHECKPOINT_DIR)
         latest = latest_checkpoint(self.run_dir)
@@ -121,6 +122,8 @@ class RunCheckpoint:
         """Load the newest checkpoint into the components (the RNG states last); ``False``
         when there is none."""
         self.resumed = self._runner.restore(map_location=map_location)
+        if self.resumed and self._sindy is not None:  # the column names SINDy was fitted with
+            self._sindy.input_names = self._run_state["sindy_input_names"]
         return self.resumed
 
     def restore_rng(self) -> None:
@@ -130,6 +133,8 @@ class RunCheckpoint:
 
     def save(self, episode: int, *, force: bool = False) -> Path | None:
         """Save after ``episode`` when the period has passed (or ``force``, at the end)."""
+        if self._sindy is not None:
+            self._run_state["sindy_input_names"] = self._sindy.input_names
         self._runner.exclude = frozenset(
             name for name, buffer in self._buffers.items() if buffer is not None and not len(buffer)
         )

@@ -256,7 +256,6 @@ def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) 
         "episode": 0,
         "env_steps": 0,
         "wall_s": 0.0,
-        "sindy_input_names": None,
         "logger": {},
         "finished": False,
     }
@@ -277,8 +276,6 @@ def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) 
         # objects (a resume may change `device`); the RNG states are drawn again later
         seed.checkpoint.restore()
         resumed_after = state["episode"]
-        if c.sindy is not None:
-            c.sindy.input_names = state["sindy_input_names"]
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
     seed.results = ResultsWriter(
@@ -548,8 +545,6 @@ def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer) -> None:
     solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
     s.finished = solved or s.state["episode"] == cfg.episodes
     s.state["finished"] = solved
-    if s.c.sindy is not None:
-        s.state["sindy_input_names"] = s.c.sindy.input_names
     s.state["logger"] = logger_state(s.logger)
 
 
