@@ -115,12 +115,31 @@ class GroupKey:
     env: str
     algo: str
     ball_scale: float | None = None
+    noise_family: str = "none"
+    noise_scale: float = 0.0
+
+    @property
+    def noise(self) -> str:
+        """The real env's transition noise, e.g. ``"gaussian noise 0.5"``; ``""`` without."""
+        if self.noise_family == "none":
+            return ""
+        return f"{self.noise_family} noise {self.noise_scale:g}"
+
+    @property
+    def figure(self) -> str:
+        """The stem of the plots this group is drawn in: one figure per env and noise
+        (``"acrobot"``, ``"acrobot_student_t0.5"``)."""
+        if self.noise_family == "none":
+            return self.env
+        return f"{self.env}_{self.noise_family}{self.noise_scale:g}"
 
     @property
     def label(self) -> str:
-        """Legend label, e.g. ``"OSCAR (λ = 0.1)"``."""
+        """Legend label, e.g. ``"OSCAR (λ = 0.1)"``, ``"SAC, laplace noise 0.5"``."""
         name = ALGO_LABELS.get(self.algo, self.algo)
-        return name if self.ball_scale is None else f"{name} (λ = {self.ball_scale:g})"
+        if self.ball_scale is not None:
+            name = f"{name} (λ = {self.ball_scale:g})"
+        return f"{name}, {self.noise}" if self.noise else name
 
 
 @dataclass(frozen=True)
@@ -141,7 +160,13 @@ class RunResults:
     @property
     def key(self) -> GroupKey:
         m = self.metadata
-        return GroupKey(m.env, m.algo, None if m.ball_scale is None else float(m.ball_scale))
+        return GroupKey(
+            m.env,
+            m.algo,
+            None if m.ball_scale is None else float(m.ball_scale),
+            m.noise_family,
+            float(m.noise_scale),
+        )
 
     @property
     def seed(self) -> int:
@@ -207,7 +232,9 @@ def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
 
 
 def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
-    """Runs by ``(env, algo, λ)``; groups ordered OSCAR, SINDy-SAC, SAC, then by λ; runs by seed.
+    """Runs by ``(env, noise, algo, λ)``; groups ordered by env, noise (none first, then by
+    family and scale), then OSCAR,
+    SINDy-SAC, SAC, then by λ; runs by seed.
 
     Raises:
         ValueError: two runs of one group have the same seed (the same run copied twice?).
@@ -219,7 +246,9 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
 
     def rank(key: GroupKey) -> tuple:
         algo = order.index(key.algo) if key.algo in order else len(order)
-        return key.env, algo, key.algo, -1.0 if key.ball_scale is None else key.ball_scale
+        noisy = key.noise_family != "none"
+        scale = -1.0 if key.ball_scale is None else key.ball_scale
+        return key.env, noisy, key.noise_family, key.noise_scale, algo, key.algo, scale
 
     result = {}
     for key in sorted(groups, key=rank):
@@ -674,13 +703,13 @@ def improvements(
     seed: int = BOOTSTRAP_SEED,
 ) -> list[Improvement]:
     """The probability of improvement of every OSCAR group (each λ) over every other group of
-    the same env, for each score; none between two OSCAR groups (a λ ablation)."""
+    the same env and noise, for each score; none between two OSCAR groups (a λ ablation)."""
     result = []
     for key, runs in groups.items():
         if key.algo != OSCAR:
             continue
         for other, other_runs in groups.items():
-            if other.env != key.env or other.algo == OSCAR:
+            if other.figure != key.figure or other.algo == OSCAR:
                 continue
             per_score = {
                 score: probability_of_improvement(

@@ -6,11 +6,13 @@ Examples::
     oscar-plot multirun/fig2b_mountaincar_lambda --out docs/img/fig2b --table docs/fig2b.md
 
 Reads every run (``results.csv`` + ``run.json``) below the given folders, groups the runs by
-their ``run.json`` (env, algorithm, λ) and writes two PNGs per environment, one line per
-algorithm (or per λ in an ablation): ``<env>.png``, mean ± 1 std across seeds per real
-episode, and ``<env>_iqm.png``, the IQM across seeds with 95 % stratified-bootstrap CIs.
+their ``run.json`` (env, transition noise, algorithm, λ) and writes two PNGs per environment
+and noise, one line per algorithm (or per λ in an ablation): ``<env>.png``, mean ± 1 std
+across seeds per real episode, and ``<env>_iqm.png``, the IQM across seeds with 95 %
+stratified-bootstrap CIs (``<env>_<family><scale>.png`` for noisy runs, e.g.
+``acrobot_laplace0.5.png``).
 Prints the results table (Markdown; mean ± std and IQM [95 % CI] of each score), the
-probability of improvement of OSCAR over each baseline of the same env, and the commits that
+probability of improvement of OSCAR over each baseline of the same env and noise, and the commits that
 wrote the runs. Each env's solving bar is its runs' ``run.json`` ``solved_return``.
 """
 
@@ -43,8 +45,11 @@ from torchrl_oscar.figures import plot_iqm_curves, plot_learning_curves
 __all__ = ["SweepPlots", "main", "plot_sweep"]
 
 
-def _title(env: str, keys: Sequence[GroupKey]) -> str:
-    env_label = ENV_LABELS.get(env, env)
+def _title(keys: Sequence[GroupKey]) -> str:
+    """One figure's title: its env (and noise), and what its lines compare."""
+    env_label = ENV_LABELS.get(keys[0].env, keys[0].env)
+    if keys[0].noise:
+        env_label += f" ({keys[0].noise})"
     algos = list(dict.fromkeys(k.algo for k in keys))
     if len(algos) == 1 and len(keys) > 1:  # one algorithm, several λ: an ablation
         return f"{ALGO_LABELS.get(algos[0], algos[0])} on {env_label}: ball scale λ"
@@ -56,7 +61,8 @@ class SweepPlots:
     """What :func:`plot_sweep` made.
 
     Attributes:
-        pngs: per env, ``<env>.png`` (mean ± std) then ``<env>_iqm.png`` (IQM, 95 % CIs).
+        pngs: per env and noise, ``<figure>.png`` (mean ± std) then ``<figure>_iqm.png`` (IQM,
+            95 % CIs), ``<figure>`` being :attr:`~torchrl_oscar.analysis.GroupKey.figure`.
         table: the Markdown results table, one line per group.
         improvement_table: the Markdown table of ``P(OSCAR > baseline)`` per env ("" if no
             env has both).
@@ -94,23 +100,24 @@ def plot_sweep(
     runs = load_runs(roots)
     groups = group_runs(runs)
     bars = solved_returns(runs)
-    by_env: dict[str, dict[GroupKey, list[RunResults]]] = defaultdict(dict)
+    by_figure: dict[str, dict[GroupKey, list[RunResults]]] = defaultdict(dict)
     for key, members in groups.items():
-        by_env[key.env][key] = members
+        by_figure[key.figure][key] = members
     pngs = []
-    for env, env_groups in by_env.items():
-        labelled = {key.label: members for key, members in env_groups.items()}
-        title = _title(env, list(env_groups))
+    for figure, figure_groups in by_figure.items():
+        labelled = {key.label: members for key, members in figure_groups.items()}
+        title = _title(list(figure_groups))
+        bar = bars[next(iter(figure_groups)).env]
         out = Path(out_dir)
         pngs.append(
-            plot_learning_curves(labelled, out / f"{env}.png", title=title, solved_return=bars[env])
+            plot_learning_curves(labelled, out / f"{figure}.png", title=title, solved_return=bar)
         )
         pngs.append(
             plot_iqm_curves(
                 labelled,
-                out / f"{env}_iqm.png",
+                out / f"{figure}_iqm.png",
                 title=title,
-                solved_return=bars[env],
+                solved_return=bar,
                 reps=curve_reps,
                 seed=seed,
             )

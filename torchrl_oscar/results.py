@@ -66,6 +66,9 @@ class RunMetadata:
         commit: ``git describe --dirty`` of the code that started the run.
         solved_return: the task's solving bar (:attr:`torchrl_oscar.tasks.Task.solved_return`).
         resumes: one ``{"after_episode": n, "commit": c}`` per resume, in order.
+        noise_family: the real env's transition noise (``env.noise.family``; ``"none"`` for runs
+            written before noise existed).
+        noise_scale: its scale (``env.noise.scale``), in units of the typical one-step change.
     """
 
     env: str
@@ -75,6 +78,8 @@ class RunMetadata:
     commit: str = "unknown"
     solved_return: float | None = None
     resumes: list[dict[str, Any]] = field(default_factory=list)
+    noise_family: str = "none"
+    noise_scale: float = 0.0
 
     @property
     def commits(self) -> list[str]:

@@ -665,6 +665,7 @@ def _metadata(
         metadata.resumes.append({"after_episode": resumed_after, "commit": commit})
         return metadata
     samples_models = model_kind(cfg) == "ensemble"  # only then is λ part of what the run is
+    noise = OmegaConf.select(cfg, "env.noise") or {}
     return RunMetadata(
         env=task.name,
         algo=cfg.algo.name,
@@ -672,6 +673,8 @@ def _metadata(
         ball_scale=float(cfg.algo.ball.scale) if samples_models else None,
         commit=commit,
         solved_return=task.solved_return,
+        noise_family=str(noise.get("family", "none")),
+        noise_scale=float(noise.get("scale", 0.0)),
     )
 
 
