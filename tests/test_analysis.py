@@ -64,6 +64,7 @@ def write_run(
     ball_scale: float | None = None,
     solved_return: float | None = 90.0,
     commit: str = "abc1234",
+    noise: tuple[str, float] = ("none", 0.0),
 ) -> Path:
     """A run folder as training writes it: one row per episode, 10 s per episode."""
     metadata = RunMetadata(
@@ -73,6 +74,8 @@ def write_run(
         ball_scale=ball_scale,
         commit=commit,
         solved_return=solved_return,
+        noise_family=noise[0],
+        noise_scale=noise[1],
     )
     writer = ResultsWriter(folder, metadata)
     for episode, value in enumerate(returns, start=1):
@@ -94,9 +97,10 @@ def write_group(root: Path, finals: list[float], *, algo: str = "sac", **kwargs)
     """One run per final score (seeds 0, 1, ...): returns ``[0, final]``, evaluated at
     episode 2 with ``final + 1``."""
     scale = kwargs.pop("ball_scale", 0.1 if algo == "oscar" else None)
+    noise = kwargs.get("noise", ("none", 0.0))
     return [
         write_run(
-            root / f"{algo}_{scale}_seed{seed}",
+            root / f"{noise[0]}{noise[1]}_{algo}_{scale}_seed{seed}",
             [0.0, final],
             {2: final + 1},
             algo=algo,
@@ -361,6 +365,40 @@ def test_improvements_compare_each_oscar_group_with_each_baseline_of_its_env(tmp
     assert "| MountainCar | OSCAR (λ = 0.1) > SAC | 4 vs 4 | 1.00 [1.00, 1.00] |" in table
     assert "| MountainCar | OSCAR (λ = 1) > SAC | 4 vs 4 | 0.75 [" in table
     assert improvement_table([]) == ""
+
+
+def test_runs_under_different_noise_are_different_groups_compared_only_within_their_noise(
+    tmp_path, capsys
+) -> None:
+    for noise in (("none", 0.0), ("student_t", 0.5), ("gaussian", 0.5)):
+        write_group(tmp_path, [-100.0, -120.0], algo="oscar", env="acrobot", noise=noise)
+        write_group(tmp_path, [-300.0, -250.0], env="acrobot", noise=noise)
+    write_run(tmp_path / "old", [-400.0], env="acrobot", seed=5)  # a run.json before noise
+    data = json.loads((tmp_path / "old" / "run.json").read_text())
+    del data["noise_family"], data["noise_scale"]
+    (tmp_path / "old" / "run.json").write_text(json.dumps(data))
+    groups = group_runs(load_runs([tmp_path]))
+    assert [k.label for k in groups] == [  # noise-free first, then by family
+        "OSCAR (λ = 0.1)",
+        "SAC",
+        "OSCAR (λ = 0.1), gaussian noise 0.5",
+        "SAC, gaussian noise 0.5",
+        "OSCAR (λ = 0.1), student_t noise 0.5",
+        "SAC, student_t noise 0.5",
+    ]
+    assert [r.seed for r in groups[GroupKey("acrobot", "sac")]] == [0, 1, 5]
+    assert [k.figure for k in groups][::2] == ["acrobot", "acrobot_gaussian0.5", "acrobot_student_t0.5"]
+    pairs = [(c.oscar.label, c.baseline.label) for c in improvements(groups, reps=REPS)]
+    assert pairs == [
+        ("OSCAR (λ = 0.1)", "SAC"),
+        ("OSCAR (λ = 0.1), gaussian noise 0.5", "SAC, gaussian noise 0.5"),
+        ("OSCAR (λ = 0.1), student_t noise 0.5", "SAC, student_t noise 0.5"),
+    ]
+    plot_main([str(tmp_path), "--reps", "100"])
+    for figure in ("acrobot", "acrobot_gaussian0.5", "acrobot_student_t0.5"):
+        for suffix in ("", "_iqm"):
+            assert (tmp_path / f"{figure}{suffix}.png").is_file()
+    assert "| Acrobot | SAC, student_t noise 0.5 | 2 |" in capsys.readouterr().out
 
 
 def test_summary_table_has_mean_std_and_iqm_columns(tmp_path) -> None:

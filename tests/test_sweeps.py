@@ -22,6 +22,11 @@ from torchrl_oscar.training import CONF_DIR, compose, validate
 from torchrl_oscar.training.checkpointing import latest_checkpoint
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+PAPER_FIGURES = [e for e in EXPERIMENTS if e.startswith("fig")]
+NOISE_EXPERIMENTS = {  # experiment: (algorithms, noise scale)
+    "noise_acrobot": ("oscar,sac", 0.1),
+    "noise_mountaincar": ("oscar,sindy_sac", 0.5),
+}
 SWEEP_TINY = [*TINY, "logger=none"]  # seconds-long jobs; the sweep sets each job's run_dir
 
 
@@ -45,7 +50,8 @@ def _sweep(experiment: str, sweep_dir: Path, *overrides: str) -> subprocess.Comp
 
 
 def test_every_paper_figure_has_an_experiment() -> None:
-    assert EXPERIMENTS == [
+    assert sorted(set(EXPERIMENTS) - set(PAPER_FIGURES)) == sorted(NOISE_EXPERIMENTS)
+    assert PAPER_FIGURES == [
         "fig1a_swingup_curves",
         "fig1b_acrobot_curves",
         "fig2a_mountaincar_curves",
@@ -55,7 +61,7 @@ def test_every_paper_figure_has_an_experiment() -> None:
     ]
 
 
-@pytest.mark.parametrize("experiment", EXPERIMENTS)
+@pytest.mark.parametrize("experiment", PAPER_FIGURES)
 def test_experiment_sweeps_the_papers_grid_with_resumable_job_folders(experiment) -> None:
     cfg = compose([f"+experiment={experiment}"])
     env = experiment.split("_")[1]
@@ -79,6 +85,50 @@ def test_experiment_sweeps_the_papers_grid_with_resumable_job_folders(experiment
         validate(job_cfg)
         paper = compose([f"env={env}", *job])
         assert job_cfg.algo == paper.algo and job_cfg.episodes == paper.episodes
+
+
+@pytest.mark.parametrize("experiment", sorted(NOISE_EXPERIMENTS))
+def test_noise_experiment_sweeps_families_and_algorithms_with_three_seeds_per_job(experiment):
+    cfg = compose([f"+experiment={experiment}"])
+    env = experiment.removeprefix("noise_")
+    assert cfg.env.name == env and cfg.hydra.mode.name == "MULTIRUN"
+    assert cfg.hydra.sweep.dir == f"multirun/{experiment}"
+    assert cfg.resume == "auto" and cfg.checkpoint_every == 1
+    assert cfg.episodes == {"acrobot": 40, "mountaincar": 10}[env]  # the budgets
+    params = dict(cfg.hydra.sweeper.params)
+    assert params["env.noise.family"] == "gaussian,student_t,mixture"
+    algos, scale = NOISE_EXPERIMENTS[experiment]
+    assert float(params["env.noise.scale"]) == scale
+    assert params["algo"] == algos
+    assert params["seed"] == "[0,1,2]"  # one value: K = 3 seeds in one process
+    for family in ("gaussian", "student_t", "mixture"):
+        for algo in params["algo"].split(","):
+            job = [f"env.noise.family={family}", f"env.noise.scale={scale}", f"algo={algo}"]
+            job_cfg = compose([f"+experiment={experiment}", *job, "seed=[0,1,2]"])
+            paper = compose([f"env={env}", *job])
+            assert job_cfg.algo == paper.algo  # the paper's settings otherwise
+            assert job_cfg.env.noise.family == family and job_cfg.env.noise.scale == scale
+
+
+def test_a_noise_sweep_writes_a_folder_per_family_and_plots_one_figure_per_noise(tmp_path):
+    sweep = tmp_path / "noise"
+    common = ["algo=sac", "seed=[0,1]", "hydra.launcher.n_jobs=2", "env.max_steps=30"]
+    _sweep("noise_acrobot", sweep, "env.noise.family=laplace,uniform", *common)
+    # the command-line override of one family replaces the sweep's three
+    _sweep("noise_acrobot", sweep, "env.noise.family=none", "env.noise.scale=0", *common)
+    jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
+    assert jobs == ["laplace0.1_sac_seeds0-1", "none0_sac_seeds0-1", "uniform0.1_sac_seeds0-1"]
+    for job, family, scale in zip(jobs, ("laplace", "none", "uniform"), (0.1, 0.0, 0.1)):
+        for seed in (0, 1):
+            meta, rows = read_run(sweep / job / f"seed{seed}")
+            assert (meta.env, meta.algo, meta.seed) == ("acrobot", "sac", seed)
+            assert (meta.noise_family, meta.noise_scale) == (family, scale)
+            assert len(rows) == 2
+    groups = group_runs(load_runs([sweep]))
+    assert [k.label for k in groups] == ["SAC", "SAC, laplace noise 0.1", "SAC, uniform noise 0.1"]
+    plot_main([str(sweep), "--reps", "100"])
+    for figure in ("acrobot", "acrobot_laplace0.1", "acrobot_uniform0.1"):
+        assert _png_size(sweep / f"{figure}.png")[0] > 1000
 
 
 @pytest.fixture(scope="module")

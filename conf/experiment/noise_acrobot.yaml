@@ -24,6 +24,6 @@ hydra:
   sweeper:
     params:
       env.noise.family: gaussian,student_t,mixture
-      env.noise.scale: 0.5
+      env.noise.scale: 0.1       # at 0.2 and above the noise alone reaches the goal (docs/noise.md)
       algo: oscar,sac
       seed: "[0,1,2]"            # one value: three seeds in one process

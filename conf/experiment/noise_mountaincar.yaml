@@ -24,6 +24,6 @@ hydra:
   sweeper:
     params:
       env.noise.family: gaussian,student_t,mixture
-      env.noise.scale: 0.5
+      env.noise.scale: 0.5       # the noise alone does not reach the goal (docs/noise.md)
       algo: oscar,sindy_sac
       seed: "[0,1,2]"            # one value: three seeds in one process
