@@ -8,8 +8,9 @@ scale), the return and the goal rate of
 - ``zero``: action 0 at every step (the noise alone moves the system);
 - ``random``: actions uniform in ``[-1, 1]`` (the warm-up policy of every algorithm here).
 
-Run: ``python examples/noise_policies.py [--episodes 20] [--scale 0.5]``; it prints the Markdown
-table of ``docs/noise.md``. Episodes use reset seeds ``0..episodes-1`` and noise seed ``0``.
+The scales are those of the learning runs (``conf/experiment/noise_<task>.yaml``) and the ones
+around them (:data:`SCALES`). Run: ``python examples/noise_policies.py [--episodes 10]``; it
+prints the Markdown table of ``docs/noise.md``. One env per cell: reset seed 0, noise seed 0.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from tensordict import TensorDictBase
 
 from torchrl_oscar.envs import make_env
 
-TASKS = ("acrobot", "mountaincar")
-FAMILIES = ("none", "gaussian", "student_t", "mixture")
+SCALES = {"acrobot": (0.1, 0.2, 0.5), "mountaincar": (0.5, 1.0)}
+FAMILIES = ("gaussian", "student_t", "mixture")
 
 
 def _zero_action(td: TensorDictBase) -> TensorDictBase:
@@ -49,22 +50,23 @@ def episode_returns(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--scale", type=float, default=0.5)
+    parser.add_argument("--episodes", type=int, default=10)
     args = parser.parse_args()
     torch.set_num_threads(1)
     start = time.perf_counter()
-    print(f"scale {args.scale:g}, {args.episodes} episodes per cell, 1 thread\n")
+    print(f"{args.episodes} episodes per cell, 1 thread\n")
     print("| task | noise | policy | mean return ± std | min, max | goal reached |")
     print("|---|---|---|---|---|---|")
-    for task in TASKS:
-        for family in FAMILIES:
+    for task, scales in SCALES.items():
+        cells = [("none", 0.0)] + [(f, s) for s in scales for f in FAMILIES]
+        for family, scale in cells:
             for policy in ("zero", "random"):
-                r, goal = episode_returns(task, family, args.scale, policy, args.episodes)
-                noise = "none" if family == "none" else f"{family} {args.scale:g}"
+                r, goal = episode_returns(task, family, scale, policy, args.episodes)
+                noise = "none" if family == "none" else f"{family} {scale:g}"
                 print(
                     f"| {task} | {noise} | {policy} | {r.mean():.1f} ± {r.std(ddof=1):.1f} "
-                    f"| {r.min():.1f}, {r.max():.1f} | {goal.sum()}/{goal.size} |"
+                    f"| {r.min():.1f}, {r.max():.1f} | {goal.sum()}/{goal.size} |",
+                    flush=True,
                 )
     print(f"\n{time.perf_counter() - start:.0f} s")
 

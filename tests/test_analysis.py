@@ -387,7 +387,8 @@ def test_runs_under_different_noise_are_different_groups_compared_only_within_th
         "SAC, student_t noise 0.5",
     ]
     assert [r.seed for r in groups[GroupKey("acrobot", "sac")]] == [0, 1, 5]
-    assert [k.figure for k in groups][::2] == ["acrobot", "acrobot_gaussian0.5", "acrobot_student_t0.5"]
+    figures = ["acrobot", "acrobot_gaussian0.5", "acrobot_student_t0.5"]
+    assert [k.figure for k in groups][::2] == figures
     pairs = [(c.oscar.label, c.baseline.label) for c in improvements(groups, reps=REPS)]
     assert pairs == [
         ("OSCAR (λ = 0.1)", "SAC"),
@@ -395,7 +396,7 @@ def test_runs_under_different_noise_are_different_groups_compared_only_within_th
         ("OSCAR (λ = 0.1), student_t noise 0.5", "SAC, student_t noise 0.5"),
     ]
     plot_main([str(tmp_path), "--reps", "100"])
-    for figure in ("acrobot", "acrobot_gaussian0.5", "acrobot_student_t0.5"):
+    for figure in figures:
         for suffix in ("", "_iqm"):
             assert (tmp_path / f"{figure}{suffix}.png").is_file()
     assert "| Acrobot | SAC, student_t noise 0.5 | 2 |" in capsys.readouterr().out

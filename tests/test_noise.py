@@ -43,10 +43,10 @@ ROOT = Path(__file__).resolve().parents[1]
 FAMILIES = NOISE_FAMILIES[1:]
 
 
-def _example():
-    name = "noise_wstar_example"
+def _example(script: str = "noise_wstar"):
+    name = f"{script}_example"
     if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / "noise_wstar.py")
+        spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{script}.py")
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
@@ -391,3 +391,14 @@ def test_theorem_3_2_ball_covers_w_star_under_each_family(family: str) -> None:
     floor = 1 - delta - 3 * math.sqrt(delta * (1 - delta) / reps)
     assert covered / reps >= floor, covered
     assert excluded / reps >= 0.95, excluded
+
+
+def test_strong_noise_alone_swings_the_acrobot_up_and_weak_noise_does_not() -> None:
+    """Why the Acrobot noise runs use scale 0.1 (``examples/noise_policies.py``): at 0.5 the
+    zero-torque policy reaches the goal, at 0.1 (and without noise) it stays at -500."""
+    returns = _example("noise_policies").episode_returns
+    for family, scale in (("none", 0.0), ("gaussian", 0.1), ("student_t", 0.1)):
+        r, goal = returns("acrobot", family, scale, "zero", 2)
+        assert list(r) == [-500.0, -500.0] and not goal.any(), family
+    r, goal = returns("acrobot", "gaussian", 0.5, "zero", 2)
+    assert goal.all() and (r > -500).all()

@@ -118,7 +118,9 @@ def test_a_noise_sweep_writes_a_folder_per_family_and_plots_one_figure_per_noise
     _sweep("noise_acrobot", sweep, "env.noise.family=none", "env.noise.scale=0", *common)
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
     assert jobs == ["laplace0.1_sac_seeds0-1", "none0_sac_seeds0-1", "uniform0.1_sac_seeds0-1"]
-    for job, family, scale in zip(jobs, ("laplace", "none", "uniform"), (0.1, 0.0, 0.1)):
+    for job, family, scale in zip(
+        jobs, ("laplace", "none", "uniform"), (0.1, 0.0, 0.1), strict=True
+    ):
         for seed in (0, 1):
             meta, rows = read_run(sweep / job / f"seed{seed}")
             assert (meta.env, meta.algo, meta.seed) == ("acrobot", "sac", seed)

@@ -12,8 +12,8 @@ across seeds per real episode, and ``<env>_iqm.png``, the IQM across seeds with 
 stratified-bootstrap CIs (``<env>_<family><scale>.png`` for noisy runs, e.g.
 ``acrobot_laplace0.5.png``).
 Prints the results table (Markdown; mean ± std and IQM [95 % CI] of each score), the
-probability of improvement of OSCAR over each baseline of the same env and noise, and the commits that
-wrote the runs. Each env's solving bar is its runs' ``run.json`` ``solved_return``.
+probability of improvement of OSCAR over each baseline of the same env and noise, and the
+commits that wrote the runs. Each env's solving bar is its runs' ``run.json`` ``solved_return``.
 """
 
 from __future__ import annotations
