@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 from pathlib import Path
@@ -605,3 +606,25 @@ def test_retention_after_first_reaching_the_bar(tmp_path, evals, reached_at, wor
     assert result.evaluations_after == len(later)
     with pytest.raises(ValueError, match="floor must be <= reach"):
         retention(run, reach=-250, floor=-150)
+
+
+def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -> None:
+    spec = importlib.util.spec_from_file_location(
+        "noise_learning_example",
+        Path(__file__).resolve().parents[1] / "examples" / "noise_learning.py",
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    noise = ("student_t", 0.1)
+    write_run(tmp_path / "a", [-500.0, -300.0, -140.0], env="acrobot", seed=0, noise=noise)
+    write_run(
+        tmp_path / "b", [-500.0, -500.0, -200.0], {3: -120.0}, env="acrobot", seed=1, noise=noise
+    )
+    runs = load_runs([tmp_path])
+    text = module.table(runs, episodes=3, bars={"acrobot": -150.0})
+    # 100-step episodes all ended at the goal (limit 500); last-10 means -313, -400: -357 ± 61
+    line = (
+        "| Acrobot | SAC, student_t noise 0.1 | 2 | 3 | 3, 3 (bar -150) | 1, 1 | -357 ± 61 | 100% |"
+    )
+    assert line in text
+    assert "| 2, — (bar -250) |" in module.table(runs, episodes=2, bars={"acrobot": -250.0})

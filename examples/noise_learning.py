@@ -1,0 +1,95 @@
+"""Episodes to solve under each noise family: the table of ``docs/noise.md``'s learning runs.
+
+Reads every run below the given folders (``results.csv`` + ``run.json``; noisy and noise-free
+runs alike), groups them by env, noise, algorithm and λ (:func:`~torchrl_oscar.analysis.
+group_runs`) and prints, per group and over its first ``--episodes`` real episodes:
+
+- per seed, the first episode whose training or evaluation return reaches the bar (the task's
+  ``solved_return``, or ``--bar env=value``; ``—`` if none);
+- per seed, the first episode that reached the goal at all (the episode ended before its step
+  limit: Acrobot and MountainCar end at the goal);
+- the mean training return of the last 10 episodes (mean ± std across seeds) and the fraction
+  of those episodes that reached the goal.
+
+Run: ``python examples/noise_learning.py docs/runs/noise_acrobot docs/runs/acrobot_collapse/
+tau05_nulldrop docs/runs/fig1b_acrobot_curves --episodes 40 --bar acrobot=-150``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import numpy as np
+
+from torchrl_oscar.analysis import ENV_LABELS, RunResults, group_runs, load_runs
+
+#: episode limits of the tasks that end at the goal (a shorter episode reached it)
+STEP_LIMITS = {"mountaincar": 999, "acrobot": 500}
+LAST = 10
+
+
+def first_at_or_above(run: RunResults, bar: float, episodes: int) -> int | None:
+    """First episode ≤ ``episodes`` whose training or evaluation return is ``>= bar``."""
+    for row in run.rows[:episodes]:
+        if row["return"] >= bar or row["eval_return"] >= bar:
+            return int(row["episode"])
+    return None
+
+
+def first_goal(run: RunResults, limit: int, episodes: int) -> int | None:
+    """First training episode ≤ ``episodes`` that ended before ``limit`` steps."""
+    for row in run.rows[:episodes]:
+        if row["length"] < limit:
+            return int(row["episode"])
+    return None
+
+
+def _seeds(values: Sequence[int | None]) -> str:
+    return ", ".join("—" if v is None else str(v) for v in values)
+
+
+def table(runs: list[RunResults], episodes: int, bars: dict[str, float]) -> str:
+    """The Markdown table, one line per group."""
+    lines = [
+        f"| env | group | seeds | episodes | first ≥ bar (per seed) | first goal (per seed) "
+        f"| mean return, last {LAST} | goal rate, last {LAST} |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for key, members in group_runs(runs).items():
+        bar = bars.get(key.env, members[0].solved_return)
+        limit = STEP_LIMITS.get(key.env)
+        reached = [len(run.rows[:episodes]) for run in members]
+        solved = [first_at_or_above(run, bar, episodes) for run in members]
+        goals = [first_goal(run, limit, episodes) if limit else None for run in members]
+        last = [run.column("return")[:episodes][-LAST:] for run in members]
+        lengths = [run.column("length")[:episodes][-LAST:] for run in members]
+        means = [float(np.mean(r)) for r in last]
+        spread = f" ± {np.std(means, ddof=1):.0f}" if len(means) > 1 else ""
+        goal_rate = np.mean([np.mean(length < limit) for length in lengths]) if limit else np.nan
+        span = (
+            f"{min(reached)}" if min(reached) == max(reached) else f"{min(reached)}–{max(reached)}"
+        )
+        lines.append(
+            f"| {ENV_LABELS.get(key.env, key.env)} | {key.label} | {len(members)} | {span} "
+            f"| {_seeds(solved)} (bar {bar:g}) | {_seeds(goals)} "
+            f"| {np.mean(means):.0f}{spread} | {goal_rate:.0%} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("roots", nargs="+", help="run or sweep folders")
+    parser.add_argument("--episodes", type=int, default=10**9, help="use the first N episodes")
+    parser.add_argument("--bar", action="append", default=[], help="env=value, e.g. acrobot=-150")
+    args = parser.parse_args(argv)
+    bars = {}
+    for item in args.bar:
+        env, _, value = item.partition("=")
+        bars[env] = float(value)
+    print(table(load_runs(args.roots), args.episodes, bars))
+
+
+if __name__ == "__main__":
+    main()
