@@ -627,4 +627,4 @@ def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -
         "| Acrobot | SAC, student_t noise 0.1 | 2 | 3 | 3, 3 (bar -150) | 1, 1 | -357 ± 61 | 100% |"
     )
     assert line in text
-    assert "| 2, — (bar -250) |" in module.table(runs, episodes=2, bars={"acrobot": -250.0})
+    assert "| 2, — (bar -300) |" in module.table(runs, episodes=2, bars={"acrobot": -300.0})
