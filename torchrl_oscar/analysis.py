@@ -233,8 +233,7 @@ def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
 
 def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
     """Runs by ``(env, noise, algo, λ)``; groups ordered by env, noise (none first, then by
-    family and scale), then OSCAR,
-    SINDy-SAC, SAC, then by λ; runs by seed.
+    family and scale), algorithm (OSCAR, SINDy-SAC, SAC), λ; runs by seed.
 
     Raises:
         ValueError: two runs of one group have the same seed (the same run copied twice?).
