@@ -9,6 +9,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
 from torchrl_oscar import get_task
+from torchrl_oscar.agents.dreamer import DreamerV3Settings, make_dreamer_v3
 from torchrl_oscar.training import CONF_DIR, ConfigError, compose, validate
 from torchrl_oscar.training.factories import make_components
 from torchrl_oscar.training.loggers import make_logger
@@ -20,7 +21,7 @@ LOGGERS = sorted(p.stem for p in (CONF_DIR / "logger").glob("*.yaml"))
 
 def test_the_groups_hold_the_documented_options() -> None:
     assert ENVS == ["acrobot", "mountaincar", "swingup"]
-    assert ALGOS == ["oscar", "sac", "sindy_sac"]
+    assert ALGOS == ["dreamerv3", "oscar", "sac", "sindy_sac"]
     assert LOGGERS == ["csv", "none", "tensorboard", "wandb"]
 
 
@@ -28,7 +29,13 @@ def test_the_groups_hold_the_documented_options() -> None:
 def test_every_env_and_algo_composes_validates_and_instantiates(env, algo, tmp_path) -> None:
     cfg = compose([f"env={env}", f"algo={algo}", f"run_dir={tmp_path}"])
     validate(cfg)
-    c = make_components(cfg, get_task(env))
+    task = get_task(env)
+    if algo == "dreamerv3":  # its own loop and agent (tests/test_dreamer.py)
+        settings = DreamerV3Settings(**OmegaConf.to_container(cfg.algo.dreamer))
+        agent = make_dreamer_v3(task.obs_dim, task.action_dim, settings)
+        assert agent.world_model[1].module.model[0].in_features == task.obs_dim
+        return
+    c = make_components(cfg, task)
     assert c.actor is not None and c.learner is not None
     assert (c.model_env is None) == (algo == "sac")
     assert (c.imagined_buffer is not None) == (algo == "sindy_sac")

@@ -4,12 +4,15 @@ MountainCar and Acrobot data, every loss moving its parameters, and an exact res
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
+import re
 import warnings
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
@@ -21,6 +24,9 @@ from torchrl_oscar.agents.dreamer import (
     make_dreamer_v3,
 )
 from torchrl_oscar.envs import make_env
+from torchrl_oscar.results import read_run
+from torchrl_oscar.training import ConfigError, compose, run, validate
+from torchrl_oscar.training.checkpointing import latest_checkpoint
 
 #: small networks with a learning rate that shows learning within tens of updates
 SMALL = dict(deter=32, hidden=16, stoch=8, classes=4, lr=3e-3, warmup=0)
@@ -227,3 +233,87 @@ def test_a_restored_agent_continues_exactly() -> None:
         assert set(got.keys()) == set(want.keys())
         for key, value in want.items():
             torch.testing.assert_close(got[key], value, rtol=0, atol=0, msg=str(key))
+
+
+# --------------------------------------------------------------------------- algo=dreamerv3
+
+#: a seconds-long DreamerV3 run: tiny networks, 80-step episodes, 20 updates per episode
+TINY_DREAMER = [
+    "algo=dreamerv3",
+    "env.max_steps=80",
+    "algo.batch_size=4",
+    "algo.batch_length=16",
+    "algo.train_ratio=16",
+    "algo.eval_every=1",
+    "algo.dreamer.deter=32",
+    "algo.dreamer.hidden=16",
+    "algo.dreamer.stoch=8",
+    "algo.dreamer.warmup=0",
+    "logger=none",
+    "progress=false",
+]
+
+
+def test_the_config_holds_every_setting_with_the_reference_values() -> None:
+    for env in ("mountaincar", "acrobot", "swingup"):
+        cfg = compose([f"env={env}", "algo=dreamerv3"])
+        validate(cfg)
+        values = OmegaConf.to_container(cfg.algo.dreamer)
+        assert set(values) == {f.name for f in dataclasses.fields(DreamerV3Settings)}
+        assert DreamerV3Settings(**values) == DreamerV3Settings()
+        assert cfg.algo.train_ratio == 256  # "interaction ... limited to 256" (Appendix D)
+        assert (cfg.algo.batch_size, cfg.algo.batch_length) == (16, 64)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("algo.dreamer.deter=100", "algo.dreamer: DreamerV3Settings.deter"),
+        ("algo.train_ratio=-1", "algo.train_ratio=-1"),
+        ("algo.batch_length=0", "algo.batch_length=0"),
+        ("precision=bf16", "precision='bf16'"),
+        ("device=cuda", "device='cuda'"),
+        ("+algo.dreamer.size=1m", "algo.dreamer.size='1m' is invalid: unknown"),
+    ],
+)
+def test_bad_dreamer_values_fail_before_training_naming_the_key(override, message) -> None:
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        validate(compose(["algo=dreamerv3", override]))
+
+
+def test_a_dreamer_run_writes_what_every_run_writes_and_learns_from_its_replay(tmp_path) -> None:
+    cfg = compose([*TINY_DREAMER, "env=mountaincar", "episodes=3", f"run_dir={tmp_path}"])
+    summary = run(cfg)
+    meta, rows = read_run(tmp_path)
+    assert (meta.env, meta.algo, meta.seed, meta.ball_scale) == (
+        "mountaincar",
+        "dreamerv3",
+        0,
+        None,
+    )
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+    assert not any(math.isnan(r["eval_return"]) for r in rows)  # eval_every=1
+    assert latest_checkpoint(tmp_path) is not None and (tmp_path / "config.yaml").is_file()
+    # 80 real steps per episode x 16 / (4 x 16) = 20 updates per episode, owed from step one
+    assert summary.last_metrics["loss/updates"] == 60
+    assert math.isfinite(summary.last_metrics["loss/loss_model_reco"])
+
+
+def test_a_resumed_dreamer_run_continues_exactly(tmp_path) -> None:
+    common = [*TINY_DREAMER, "env=acrobot", "algo.eval_every=2"]
+    run(compose([*common, "episodes=3", f"run_dir={tmp_path / 'whole'}"]))
+    run(compose([*common, "episodes=2", f"run_dir={tmp_path / 'split'}"]))
+    run(compose([*common, "episodes=3", f"run_dir={tmp_path / 'split'}", "resume=auto"]))
+    _, whole = read_run(tmp_path / "whole")
+    _, split = read_run(tmp_path / "split")
+    strip = [{k: v for k, v in row.items() if k != "wall_s"} for row in whole]
+    assert [{k: v for k, v in row.items() if k != "wall_s"} for row in split] == strip
+
+
+def test_a_list_of_seeds_trains_each_into_its_own_folder(tmp_path) -> None:
+    overrides = [*TINY_DREAMER, "env=acrobot", "env.max_steps=40", "episodes=1"]
+    summaries = run(compose([*overrides, "seed=[0,1]", f"run_dir={tmp_path}"]))
+    assert [s.run_dir for s in summaries] == [tmp_path / "seed0", tmp_path / "seed1"]
+    for seed in (0, 1):
+        meta, rows = read_run(tmp_path / f"seed{seed}")
+        assert meta.seed == seed and len(rows) == 1

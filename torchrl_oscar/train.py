@@ -58,7 +58,8 @@ def _report(run_dir: Path, cfg: DictConfig) -> None:
     print(f"  logs     : {logs if logs.exists() else run_dir}")
     print(f"  results  : {results} (metadata: {run_dir / 'run.json'})")
     print(f"  returns  : {run_dir / 'returns.png'}")
-    print(f"  equations: {run_dir / 'equations.txt'}")
+    if (run_dir / "equations.txt").is_file():  # the SINDy models (not DreamerV3's)
+        print(f"  equations: {run_dir / 'equations.txt'}")
     print(f"  config   : {run_dir / 'config.yaml'}")
 
 

@@ -95,16 +95,52 @@ class RunCheckpoint:
     ) -> None:
         c = components
         # this seed's slice of the (possibly K-seed) learner: a single-seed run's state
-        parts: dict[str, Any] = {"learner": c.learner.seed(c.slot), "run_state": run_state}
+        parts: dict[str, Any] = {"learner": c.learner.seed(c.slot)}
         if c.sindy is not None:
             parts.update(sindy=c.sindy, ball=c.ball, sampler=_GeneratorState(c.sampler.generator))
         for name, env in (("env_noise", c.env), ("eval_env_noise", c.eval_env)):
             if getattr(env, "transition_noise", None) is not None:
                 parts[name] = env.transition_noise
-        self._buffers = {"real_buffer": c.real_buffer, "imagined_buffer": c.imagined_buffer}
-        parts.update({k: v for k, v in self._buffers.items() if v is not None})
+        buffers = {"real_buffer": c.real_buffer, "imagined_buffer": c.imagined_buffer}
+        self._setup(run_dir, parts, buffers, run_state, every=every, keep_last=keep_last)
+        self._sindy = c.sindy
+
+    @classmethod
+    def of_parts(
+        cls,
+        run_dir: Path,
+        parts: dict[str, Any],
+        run_state: dict,
+        *,
+        buffers: dict[str, Any] | None = None,
+        every: int,
+        keep_last: int = 1,
+    ) -> RunCheckpoint:
+        """The checkpoint of a run made of other parts (objects with ``state_dict`` /
+        ``load_state_dict``; ``buffers``: replay buffers, not saved while empty), e.g. the
+        DreamerV3 loop's."""
+        self = cls.__new__(cls)
+        self._setup(
+            run_dir, dict(parts), buffers or {}, run_state, every=every, keep_last=keep_last
+        )
+        self._sindy = None
+        return self
+
+    def _setup(
+        self,
+        run_dir: Path,
+        parts: dict[str, Any],
+        buffers: dict[str, Any],
+        run_state: dict,
+        *,
+        every: int,
+        keep_last: int,
+    ) -> None:
+        self._buffers = buffers
+        parts = {**parts, "run_state": run_state}
+        parts.update({k: v for k, v in buffers.items() if v is not None})
         self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)
-        self._sindy, self._run_state = c.sindy, run_state
+        self._run_state = run_state
         self.run_dir = Path(run_dir)
         _remove_unfinished_saves(self.run_dir / CHECKPOINT_DIR)
         latest = latest_checkpoint(self.run_dir)
@@ -113,7 +149,7 @@ class RunCheckpoint:
             directory=self.run_dir / CHECKPOINT_DIR,
             interval=int(every),
             keep_last=keep_last,
-            optional=tuple(self._buffers),  # an empty buffer is not saved
+            optional=tuple(buffers),  # an empty buffer is not saved
             resume_path=latest,
         )
         self.resumed = False

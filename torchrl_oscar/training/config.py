@@ -8,6 +8,7 @@ what is allowed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,8 +34,8 @@ __all__ = [
     "validate",
 ]
 
-ALGO_NAMES = ("oscar", "sindy_sac", "sac")
-MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none"}
+ALGO_NAMES = ("oscar", "sindy_sac", "sac", "dreamerv3")
+MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none", "dreamerv3": "latent"}
 
 
 def flatten_config(node: object, prefix: str = "") -> dict[str, object]:
@@ -54,7 +55,8 @@ def flatten_config(node: object, prefix: str = "") -> dict[str, object]:
 
 def model_kind(cfg: DictConfig) -> str:
     """The model an algorithm learns with, derived from ``algo.name``: ``"ensemble"`` (OSCAR:
-    models sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre) or ``"none"``."""
+    models sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre), ``"latent"``
+    (DreamerV3's world model) or ``"none"``."""
     return MODEL_KINDS[cfg.algo.name]
 
 
@@ -169,6 +171,17 @@ def validate(cfg: DictConfig) -> None:
     _positive_int(cfg, "algo.eval_every")
     _positive_int(cfg, "algo.eval_episodes", allow_zero=True)
     _positive_int(cfg, "algo.real_buffer_size")
+    if kind == "latent":
+        _check_dreamer(cfg)
+    else:
+        _check_sac_family(cfg, kind)
+    stop = cfg.stop_at_return
+    if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
+        _fail("stop_at_return", stop, "must be null or a finite number")
+
+
+def _check_sac_family(cfg: DictConfig, kind: str) -> None:
+    """OSCAR's, SINDy-SAC's and SAC's keys: the updates, the model and SAC."""
     _positive_int(cfg, "algo.updates_per_real_step", allow_zero=True)
     if cfg.algo.updates_per_real_step and cfg.algo.model_in_state:
         _fail(
@@ -223,9 +236,30 @@ def validate(cfg: DictConfig) -> None:
         value = cfg.algo.sac[key]
         if not (isinstance(value, int | float) and 0 < value <= 1):
             _fail(f"algo.sac.{key}", value, "must lie in (0, 1]")
-    stop = cfg.stop_at_return
-    if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
-        _fail("stop_at_return", stop, "must be null or a finite number")
+
+
+def _check_dreamer(cfg: DictConfig) -> None:
+    """DreamerV3's keys: the schedule, and ``algo.dreamer`` as :class:`DreamerV3Settings`
+    takes it (every key known, every value in range)."""
+    from torchrl_oscar.agents.dreamer import DreamerV3Settings  # the TorchRL V3 stack, lazily
+
+    _positive_float(cfg, "algo.train_ratio", allow_zero=True)
+    _positive_int(cfg, "algo.batch_size")
+    _positive_int(cfg, "algo.batch_length")
+    if cfg.get("precision", "fp32") != "fp32":
+        _fail("precision", cfg.precision, "algo dreamerv3 runs in fp32")
+    if cfg.get("compile", False):
+        _fail("compile", cfg.compile, "algo dreamerv3 runs eagerly on this stack")
+    if str(cfg.device) != "cpu":
+        _fail("device", cfg.device, "algo dreamerv3 runs on cpu (its device path is untested)")
+    known = {f.name for f in dataclasses.fields(DreamerV3Settings)}
+    values = OmegaConf.to_container(cfg.algo.dreamer, resolve=True)
+    for key in sorted(set(values) - known):
+        _fail(f"algo.dreamer.{key}", values[key], f"unknown; allowed: {', '.join(sorted(known))}")
+    try:
+        DreamerV3Settings(**values)
+    except ValueError as error:  # the message names the field: "DreamerV3Settings.<key> ..."
+        raise ConfigError(f"algo.dreamer: {error}") from None
 
 
 def _check_seeds(cfg: DictConfig) -> None:

@@ -1,0 +1,223 @@
+"""The DreamerV3 baseline's loop (``algo=dreamerv3``) — one function, top to bottom.
+
+It writes what the Dyna loop writes (``results.csv``, ``run.json``, ``config.yaml``,
+checkpoints, the logger's run), so ``oscar-plot``, ``resume`` and the sweeps treat it like the
+other algorithms. A list of seeds (``seed=[0,1,2]``) trains them one after another in this
+process, each into ``run_dir/seed<k>/``.
+
+Per real episode:
+
+1. collect one real episode (uniform random actions for ``algo.warmup_episodes``, then the
+   agent's acting policy, which filters its latent state step by step) into the sequence
+   replay;
+2. ``train_ratio`` replayed steps per real step: the :class:`~torchrl.trainers.algorithms.
+   DreamerV3UpdateRatio` schedule owes ``steps · train_ratio / (batch_size · batch_length)``
+   updates since the first step, each on ``batch_size`` sequences of ``batch_length`` steps
+   (the reference trains between environment steps; here the owed updates run after each
+   episode, as the Dyna loop's do);
+3. evaluate (the policy's mode), log, write the results row and the checkpoint.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf, open_dict
+from torchrl.checkpoint import StopOnSignal
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.trainers.algorithms import DreamerV3UpdateRatio
+from tqdm.auto import tqdm
+
+from torchrl_oscar.agents.dreamer import (
+    REPLAY_KEYS,
+    DreamerV3Agent,
+    DreamerV3Settings,
+    make_dreamer_v3,
+)
+from torchrl_oscar.envs import make_env
+from torchrl_oscar.results import ResultsWriter
+from torchrl_oscar.tasks import Task, get_task
+from torchrl_oscar.training.checkpointing import RunCheckpoint, run_config
+from torchrl_oscar.training.config import seed_configs, validate
+from torchrl_oscar.training.dyna import RunSummary, _close, _metadata, _resume_state
+from torchrl_oscar.training.loggers import logger_state, make_logger
+
+__all__ = ["run_dreamer"]
+
+
+def run_dreamer(cfg: DictConfig) -> RunSummary | list[RunSummary]:
+    """Train DreamerV3 as ``cfg`` says (``algo=dreamerv3``); one :class:`RunSummary` per seed.
+
+    A SIGTERM or SIGINT lets the current episode finish, writes a checkpoint and returns with
+    :attr:`RunSummary.stopped_by` set; ``resume=<run_dir>`` continues from there.
+    """
+    validate(cfg)
+    with open_dict(cfg):
+        cfg.run_dir = str(cfg.run_dir)  # resolve ${now} once for every seed
+    torch.set_num_threads(int(cfg.threads))
+    summaries = []
+    with StopOnSignal() as stop:
+        for one in seed_configs(cfg):
+            summaries.append(_run_seed(one, get_task(cfg.env.name), stop))
+            if summaries[-1].stopped_by is not None:
+                break
+    return summaries if not isinstance(cfg.seed, int) else summaries[0]
+
+
+def _make_env(cfg: DictConfig, agent: DreamerV3Agent, *, evaluation: bool) -> EnvBase:
+    """The real env (the eval env: seed + 10000) with what the agent acts through."""
+    noise = OmegaConf.select(cfg, "env.noise")
+    if evaluation and noise is not None:
+        noise = {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
+    env = make_env(
+        cfg.env.name,
+        seed=cfg.seed + (10_000 if evaluation else 0),
+        max_steps=cfg.env.max_steps,
+        device=cfg.device,
+        noise=noise,
+    )
+    env.append_transform(agent.env_transforms())
+    return env
+
+
+def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
+    algo = cfg.algo
+    run_dir = Path(str(cfg.run_dir))
+    summary = RunSummary(run_dir=run_dir)
+    resume = _resume_state(cfg)
+    if resume == "done":
+        return summary
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    settings = DreamerV3Settings(**OmegaConf.to_container(algo.dreamer, resolve=True))
+    agent = make_dreamer_v3(task.obs_dim, task.action_dim, settings)
+    env, eval_env = (_make_env(cfg, agent, evaluation=e) for e in (False, True))
+    replay = agent.replay_buffer(algo.real_buffer_size, algo.batch_size, algo.batch_length)
+    schedule = DreamerV3UpdateRatio(algo.train_ratio / (algo.batch_size * algo.batch_length))
+    schedule.reset(0)  # updates are owed for every real step, the warm-up's included
+    state = {
+        "episode": 0,
+        "env_steps": 0,
+        "updates": 0,
+        "wall_s": 0.0,
+        "logger": {},
+        "finished": False,
+    }
+    parts = {"agent": agent, "update_ratio": schedule}
+    for name, one in (("env_noise", env), ("eval_env_noise", eval_env)):
+        if getattr(one, "transition_noise", None) is not None:
+            parts[name] = one.transition_noise
+    checkpoint = RunCheckpoint.of_parts(
+        run_dir, parts, state, buffers={"replay": replay}, every=cfg.checkpoint_every
+    )
+    resumed_after = None
+    if resume:
+        checkpoint.restore()
+        resumed_after = state["episode"]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
+    results = ResultsWriter(
+        run_dir,
+        _metadata(cfg, task, run_dir, resumed_after=resumed_after),
+        resume_after=resumed_after,
+    )
+    logger = make_logger(
+        cfg, run_dir, resume_step=state["env_steps"] if resume else None, saved=state["logger"]
+    )
+    if logger is not None and not resume:
+        logger.log_hparams(run_config(cfg))
+    if resume:
+        checkpoint.restore_rng()
+    started = time.perf_counter() - state["wall_s"]
+    bar = tqdm(
+        range(state["episode"], cfg.episodes),
+        initial=state["episode"],
+        total=cfg.episodes,
+        disable=not cfg.progress,
+        desc=f"{task.name}/dreamerv3 seed {cfg.seed}",
+    )
+    try:
+        for episode in bar:
+            metrics: dict[str, float] = {}
+            # 1. one real episode into the replay
+            random_actions = episode < algo.warmup_episodes
+            with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+                data = env.rollout(
+                    env.max_steps,
+                    None if random_actions else agent.policy,
+                    break_when_any_done=True,
+                    auto_cast_to_device=True,
+                )
+            replay.extend(data.select(*REPLAY_KEYS))
+            state["env_steps"] += data.shape[0]
+            episode_return = float(data["next", "reward"].sum())
+            metrics.update({"train/return": episode_return, "train/length": data.shape[0]})
+            # 2. the owed updates, once the warm-up has filled the replay
+            if not random_actions or episode + 1 == algo.warmup_episodes:
+                sums: dict[str, float] = defaultdict(float)
+                n = schedule(state["env_steps"])
+                for _ in range(n):
+                    sequences = replay.sample().reshape(algo.batch_size, algo.batch_length)
+                    for key, value in agent.update(sequences).items():
+                        sums[key] += float(value)
+                state["updates"] += n
+                metrics.update({f"loss/{k}": v / n for k, v in sums.items() if n})
+            metrics["loss/updates"] = float(state["updates"])
+            # 3. evaluation, logging, results, checkpoint
+            eval_return = None
+            if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
+                eval_return = _evaluate(agent, eval_env, cfg, episode)
+                metrics["eval/return"] = eval_return
+            state["episode"] = episode + 1
+            state["wall_s"] = time.perf_counter() - started
+            results.write(
+                {
+                    "episode": episode + 1,
+                    "env_steps": state["env_steps"],
+                    "return": episode_return,
+                    "length": data.shape[0],
+                    "wall_s": round(state["wall_s"], 3),
+                    "eval_return": "" if eval_return is None else eval_return,
+                }
+            )
+            if logger is not None:
+                logger.log_metrics(metrics, step=state["env_steps"])
+            summary.returns.append(episode_return)
+            summary.last_metrics = metrics
+            best = max(episode_return, -np.inf if eval_return is None else eval_return)
+            solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
+            stopping = stop.requested
+            state["logger"] = logger_state(logger)
+            state["finished"] = solved
+            last = solved or stopping or state["episode"] == cfg.episodes
+            checkpoint.save(state["episode"], force=last)
+            bar.set_postfix(ret=f"{episode_return:.1f}", updates=state["updates"])
+            if stopping:
+                summary.stopped_by = stop.signal_name
+                break
+            if solved:
+                break
+    finally:
+        bar.close()
+        results.close()
+        _close(logger)
+        env.close()
+        eval_env.close()
+    return summary
+
+
+@torch.no_grad()
+def _evaluate(agent: DreamerV3Agent, env: EnvBase, cfg: DictConfig, episode: int) -> float:
+    """Mean return of the policy's mode over ``eval_episodes`` real episodes."""
+    returns = []
+    for k in range(cfg.algo.eval_episodes):
+        env.set_seed(cfg.seed * 100_003 + 50_000 + episode * 97 + k)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = env.rollout(env.max_steps, agent.policy, break_when_any_done=True)
+        returns.append(float(td["next", "reward"].sum()))
+    return float(np.mean(returns))
