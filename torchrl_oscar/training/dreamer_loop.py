@@ -44,7 +44,13 @@ from torchrl_oscar.results import ResultsWriter
 from torchrl_oscar.tasks import Task, get_task
 from torchrl_oscar.training.checkpointing import RunCheckpoint, run_config
 from torchrl_oscar.training.config import seed_configs, validate
-from torchrl_oscar.training.dyna import RunSummary, _close, _metadata, _resume_state
+from torchrl_oscar.training.dyna import (
+    RunSummary,
+    close_logger,
+    evaluate_policy,
+    resume_state,
+    run_metadata,
+)
 from torchrl_oscar.training.loggers import logger_state, make_logger
 
 __all__ = ["run_dreamer"]
@@ -89,7 +95,7 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
     algo = cfg.algo
     run_dir = Path(str(cfg.run_dir))
     summary = RunSummary(run_dir=run_dir)
-    resume = _resume_state(cfg)
+    resume = resume_state(cfg)
     if resume == "done":
         return summary
     torch.manual_seed(cfg.seed)
@@ -123,7 +129,7 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
     OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
     results = ResultsWriter(
         run_dir,
-        _metadata(cfg, task, run_dir, resumed_after=resumed_after),
+        run_metadata(cfg, task, run_dir, resumed_after=resumed_after),
         resume_after=resumed_after,
     )
     logger = make_logger(
@@ -171,7 +177,7 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
             # 3. evaluation, logging, results, checkpoint
             eval_return = None
             if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
-                eval_return = _evaluate(agent, eval_env, cfg, episode)
+                eval_return = evaluate_policy(eval_env, agent.policy, cfg, episode)
                 metrics["eval/return"] = eval_return
             state["episode"] = episode + 1
             state["wall_s"] = time.perf_counter() - started
@@ -205,19 +211,7 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
     finally:
         bar.close()
         results.close()
-        _close(logger)
+        close_logger(logger)
         env.close()
         eval_env.close()
     return summary
-
-
-@torch.no_grad()
-def _evaluate(agent: DreamerV3Agent, env: EnvBase, cfg: DictConfig, episode: int) -> float:
-    """Mean return of the policy's mode over ``eval_episodes`` real episodes."""
-    returns = []
-    for k in range(cfg.algo.eval_episodes):
-        env.set_seed(cfg.seed * 100_003 + 50_000 + episode * 97 + k)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            td = env.rollout(env.max_steps, agent.policy, break_when_any_done=True)
-        returns.append(float(td["next", "reward"].sum()))
-    return float(np.mean(returns))

@@ -33,6 +33,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 from tensordict import TensorDictBase
 from torchrl.checkpoint import StopOnSignal
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
@@ -139,7 +140,7 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     with open_dict(cfg):
         cfg.run_dir = str(cfg.run_dir)  # resolve ${now} once for every seed
     cfgs = seed_configs(cfg)
-    resumes = [_resume_state(one) for one in cfgs]
+    resumes = [resume_state(one) for one in cfgs]
     if all(r == "done" for r in resumes):
         summaries = [RunSummary(run_dir=Path(str(one.run_dir))) for one in cfgs]
         return summaries if not isinstance(cfg.seed, int) else summaries[0]
@@ -228,7 +229,7 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
 
 
 # ----------------------------------------------------------------------------- phases
-def _resume_state(cfg: DictConfig) -> str | None:
+def resume_state(cfg: DictConfig) -> str | None:
     """``"resume"``, ``"done"`` (a sweep rerun over a finished job) or ``None`` (fresh)."""
     run_dir = Path(str(cfg.run_dir))
     if resume_requested(cfg.resume, run_dir):
@@ -280,7 +281,7 @@ def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) 
     OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
     seed.results = ResultsWriter(
         run_dir,
-        _metadata(cfg, task, run_dir, resumed_after=resumed_after),
+        run_metadata(cfg, task, run_dir, resumed_after=resumed_after),
         resume_after=resumed_after,
     )
     _keep_equations_up_to(run_dir, resumed_after)
@@ -498,14 +499,15 @@ def _imagined_step_means(
 
 
 @torch.no_grad()
-def _evaluate(c: Components, cfg: DictConfig, episode: int) -> float:
-    """Mean return of the deterministic policy over ``eval_episodes`` real episodes."""
+def evaluate_policy(env: EnvBase, policy, cfg: DictConfig, episode: int) -> float:
+    """Mean return of ``policy``'s mode over ``eval_episodes`` real episodes of ``env``, from
+    start states that depend on the seed and the episode only (every algorithm sees the same)."""
     returns = []
     for k in range(cfg.algo.eval_episodes):
-        c.eval_env.set_seed(cfg.seed * 100_003 + 50_000 + episode * 97 + k)
+        env.set_seed(cfg.seed * 100_003 + 50_000 + episode * 97 + k)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            td = c.eval_env.rollout(
-                c.eval_env.max_steps, c.policy, break_when_any_done=True, auto_cast_to_device=True
+            td = env.rollout(
+                env.max_steps, policy, break_when_any_done=True, auto_cast_to_device=True
             )
         returns.append(float(td["next", "reward"].sum()))
     return float(np.mean(returns))
@@ -520,7 +522,7 @@ def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer) -> None:
     eval_return = None
     if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
         with timer("eval"):
-            eval_return = _evaluate(s.c, s.cfg, episode)
+            eval_return = evaluate_policy(s.c.eval_env, s.c.policy, s.cfg, episode)
         metrics["eval/return"] = eval_return
     s.state["episode"] = episode + 1
     s.state["wall_s"] = time.perf_counter() - s.started
@@ -553,7 +555,7 @@ def _close_seed(s: _Seed) -> None:
         s.results.close()
     for collector in s.collectors.values():
         collector.shutdown()
-    _close(s.logger)
+    close_logger(s.logger)
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -655,7 +657,7 @@ def _write_equations(s: _Seed, episode: int) -> None:
         logger.log_metrics({"model/equations": table}, step=env_steps)
 
 
-def _metadata(
+def run_metadata(
     cfg: DictConfig, task: Task, run_dir: Path, *, resumed_after: int | None
 ) -> RunMetadata:
     """What ``run.json`` records; a resume appends ``{after_episode, commit}`` to the run's."""
@@ -678,7 +680,7 @@ def _metadata(
     )
 
 
-def _close(logger) -> None:
+def close_logger(logger) -> None:
     """Flush and close the logger's backend (W&B writes its offline run at ``finish``)."""
     experiment = getattr(logger, "experiment", None)
     for method in ("finish", "close"):
