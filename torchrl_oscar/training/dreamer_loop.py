@@ -28,18 +28,15 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.checkpoint import StopOnSignal
-from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.trainers.algorithms import DreamerV3UpdateRatio
 from tqdm.auto import tqdm
 
 from torchrl_oscar.agents.dreamer import (
     REPLAY_KEYS,
-    DreamerV3Agent,
     DreamerV3Settings,
     make_dreamer_v3,
 )
-from torchrl_oscar.envs import make_env
 from torchrl_oscar.results import ResultsWriter
 from torchrl_oscar.tasks import Task, get_task
 from torchrl_oscar.training.checkpointing import RunCheckpoint, run_config
@@ -51,6 +48,7 @@ from torchrl_oscar.training.dyna import (
     resume_state,
     run_metadata,
 )
+from torchrl_oscar.training.factories import make_real_envs
 from torchrl_oscar.training.loggers import logger_state, make_logger
 
 __all__ = ["run_dreamer"]
@@ -75,22 +73,6 @@ def run_dreamer(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     return summaries if not isinstance(cfg.seed, int) else summaries[0]
 
 
-def _make_env(cfg: DictConfig, agent: DreamerV3Agent, *, evaluation: bool) -> EnvBase:
-    """The real env (the eval env: seed + 10000) with what the agent acts through."""
-    noise = OmegaConf.select(cfg, "env.noise")
-    if evaluation and noise is not None:
-        noise = {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
-    env = make_env(
-        cfg.env.name,
-        seed=cfg.seed + (10_000 if evaluation else 0),
-        max_steps=cfg.env.max_steps,
-        device=cfg.device,
-        noise=noise,
-    )
-    env.append_transform(agent.env_transforms())
-    return env
-
-
 def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
     algo = cfg.algo
     run_dir = Path(str(cfg.run_dir))
@@ -102,7 +84,9 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
     np.random.seed(cfg.seed)
     settings = DreamerV3Settings(**OmegaConf.to_container(algo.dreamer, resolve=True))
     agent = make_dreamer_v3(task.obs_dim, task.action_dim, settings)
-    env, eval_env = (_make_env(cfg, agent, evaluation=e) for e in (False, True))
+    env, eval_env = make_real_envs(cfg)
+    for one in (env, eval_env):
+        one.append_transform(agent.env_transforms())
     replay = agent.replay_buffer(algo.real_buffer_size, algo.batch_size, algo.batch_length)
     schedule = DreamerV3UpdateRatio(algo.train_ratio / (algo.batch_size * algo.batch_length))
     schedule.reset(0)  # updates are owed for every real step, the warm-up's included

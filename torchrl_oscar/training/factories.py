@@ -172,23 +172,29 @@ def _acting_keys(cfg: DictConfig) -> list[str]:
     return ["observation", "W_acting"] if cfg.algo.model_in_state else ["observation"]
 
 
+def make_real_envs(cfg: DictConfig) -> tuple[EnvBase, EnvBase]:
+    """One seed's real env and its evaluation env: the same task with seed + 10000 (and, with
+    transition noise, noise seed + 10000), so evaluations never replay training episodes."""
+    noise = OmegaConf.select(cfg, "env.noise")
+    eval_noise = noise and {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
+    return tuple(
+        make_env(
+            cfg.env.name,
+            seed=cfg.seed + offset,
+            max_steps=cfg.env.max_steps,
+            device=cfg.device,
+            noise=one,
+        )
+        for offset, one in ((0, noise), (10_000, eval_noise))
+    )
+
+
 def _seed_parts(cfg: DictConfig, task: Task) -> dict:
     """One seed's own objects: envs, buffers, SINDy, ball, sampler, actor, critic, all on
     ``cfg.device`` (SINDy's fits run in numpy and copy their coefficients back)."""
     algo = cfg.algo
     device = torch.device(str(cfg.device))
-    noise = OmegaConf.select(cfg, "env.noise")  # transition noise; the eval env's seed + 10000
-    eval_noise = noise and {**noise, "seed": None if noise.seed is None else noise.seed + 10_000}
-    env = make_env(
-        task.name, seed=cfg.seed, max_steps=cfg.env.max_steps, device=cfg.device, noise=noise
-    )
-    eval_env = make_env(
-        task.name,
-        seed=cfg.seed + 10_000,
-        max_steps=cfg.env.max_steps,
-        device=cfg.device,
-        noise=eval_noise,
-    )
+    env, eval_env = make_real_envs(cfg)
     library = sindy = ball = sampler = imagined = None
     real_buffer = make_replay_buffer(algo.real_buffer_size, device=device)
     kind = model_kind(cfg)
