@@ -396,6 +396,8 @@ def test_runs_under_different_noise_are_different_groups_compared_only_within_th
         ("OSCAR (λ = 0.1), gaussian noise 0.5", "SAC, gaussian noise 0.5"),
         ("OSCAR (λ = 0.1), student_t noise 0.5", "SAC, student_t noise 0.5"),
     ]
+    plot_main([str(tmp_path), "--reps", "100", "--episodes", "1"])  # all at one budget
+    assert "| Acrobot | SAC | 3 | 1 |" in capsys.readouterr().out  # 2, 2 and 1 episodes, cut
     plot_main([str(tmp_path), "--reps", "100"])
     for figure in figures:
         for suffix in ("", "_iqm"):

@@ -19,6 +19,7 @@ commits that wrote the runs. Each env's solving bar is its runs' ``run.json`` ``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -87,10 +88,12 @@ def plot_sweep(
     reps: int = BOOTSTRAP_REPS,
     curve_reps: int = CURVE_REPS,
     seed: int = BOOTSTRAP_SEED,
+    episodes: int | None = None,
 ) -> SweepPlots:
     """Write ``<out_dir>/<env>.png`` and ``<out_dir>/<env>_iqm.png`` for every env below
     ``roots`` and build the tables (``reps`` / ``curve_reps`` bootstrap resamples for the
-    tables / the IQM curves, seeded with ``seed``).
+    tables / the IQM curves, seeded with ``seed``); ``episodes``: use only each run's first
+    ``episodes`` episodes (runs of different lengths compared at one budget).
 
     Raises:
         FileNotFoundError: see :func:`~torchrl_oscar.analysis.load_runs`.
@@ -98,6 +101,8 @@ def plot_sweep(
             different solving bars.
     """
     runs = load_runs(roots)
+    if episodes is not None:
+        runs = [dataclasses.replace(run, rows=run.rows[:episodes]) for run in runs]
     groups = group_runs(runs)
     bars = solved_returns(runs)
     by_figure: dict[str, dict[GroupKey, list[RunResults]]] = defaultdict(dict)
@@ -154,13 +159,23 @@ def main(argv: Sequence[str] | None = None) -> None:
         default=BOOTSTRAP_SEED,
         help=f"the bootstrap's seed (default {BOOTSTRAP_SEED})",
     )
+    parser.add_argument(
+        "--episodes", type=int, help="use only each run's first N episodes (default: all)"
+    )
     args = parser.parse_args(argv)
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, not {args.reps}")
+    if args.episodes is not None and args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, not {args.episodes}")
     out = args.out or (args.roots[0] if args.roots[0].is_dir() else args.roots[0].parent)
     try:
         plots = plot_sweep(
-            args.roots, out, reps=args.reps, curve_reps=min(args.reps, CURVE_REPS), seed=args.seed
+            args.roots,
+            out,
+            reps=args.reps,
+            curve_reps=min(args.reps, CURVE_REPS),
+            seed=args.seed,
+            episodes=args.episodes,
         )
     except (FileNotFoundError, ValueError) as error:
         parser.error(str(error))
