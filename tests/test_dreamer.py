@@ -296,7 +296,8 @@ def test_a_dreamer_run_writes_what_every_run_writes_and_learns_from_its_replay(t
     assert latest_checkpoint(tmp_path) is not None and (tmp_path / "config.yaml").is_file()
     # 80 real steps per episode x 16 / (4 x 16) = 20 updates per episode, owed from step one
     assert summary.last_metrics["loss/updates"] == 60
-    assert math.isfinite(summary.last_metrics["loss/loss_model_reco"])
+    assert math.isfinite(summary.last_metrics["loss/model_reco"])
+    assert summary.last_metrics["dreamer/return_scale"] >= 1.0  # max(1, P95 - P5)
 
 
 def test_a_resumed_dreamer_run_continues_exactly(tmp_path) -> None:

@@ -156,7 +156,9 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
                     for key, value in agent.update(sequences).items():
                         sums[key] += float(value)
                 state["updates"] += n
-                metrics.update({f"loss/{k}": v / n for k, v in sums.items() if n})
+                for key, total in sums.items():  # loss_model_reco -> loss/model_reco; others
+                    name = key.removeprefix("loss_")  # (return_scale, actor_entropy, ...)
+                    metrics[f"loss/{name}" if name != key else f"dreamer/{key}"] = total / n
             metrics["loss/updates"] = float(state["updates"])
             # 3. evaluation, logging, results, checkpoint
             eval_return = None
