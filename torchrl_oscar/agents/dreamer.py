@@ -233,6 +233,7 @@ class DreamerV3Agent:
 
     Attributes:
         settings: what it was built with.
+        obs_dim, action_dim: the sizes of the observation and of the action in ``[-1, 1]``.
         world_model: training-time model on ``[B, T]`` replay sequences: symlog → encoder →
             RSSM rollout (posterior and prior) → decoder, reward and continuation heads.
         actor: ``(belief, state) → action`` (bounded normal), used in imagination and acting.
