@@ -98,11 +98,9 @@ class RunCheckpoint:
         parts: dict[str, Any] = {"learner": c.learner.seed(c.slot)}
         if c.sindy is not None:
             parts.update(sindy=c.sindy, ball=c.ball, sampler=_GeneratorState(c.sampler.generator))
-        for name, env in (("env_noise", c.env), ("eval_env_noise", c.eval_env)):
-            if getattr(env, "transition_noise", None) is not None:
-                parts[name] = env.transition_noise
         buffers = {"real_buffer": c.real_buffer, "imagined_buffer": c.imagined_buffer}
-        self._setup(run_dir, parts, buffers, run_state, every=every, keep_last=keep_last)
+        envs = (c.env, c.eval_env)
+        self._setup(run_dir, parts, buffers, envs, run_state, every=every, keep_last=keep_last)
         self._sindy = c.sindy
 
     @classmethod
@@ -113,15 +111,17 @@ class RunCheckpoint:
         run_state: dict,
         *,
         buffers: dict[str, Any] | None = None,
+        envs: tuple[Any, Any] | None = None,
         every: int,
         keep_last: int = 1,
     ) -> RunCheckpoint:
         """The checkpoint of a run made of other parts (objects with ``state_dict`` /
-        ``load_state_dict``; ``buffers``: replay buffers, not saved while empty), e.g. the
+        ``load_state_dict``; ``buffers``: replay buffers, not saved while empty; ``envs``: the
+        real and evaluation envs, whose transition-noise generators are saved), e.g. the
         DreamerV3 loop's."""
         self = cls.__new__(cls)
         self._setup(
-            run_dir, dict(parts), buffers or {}, run_state, every=every, keep_last=keep_last
+            run_dir, parts, buffers or {}, envs or (), run_state, every=every, keep_last=keep_last
         )
         self._sindy = None
         return self
@@ -131,6 +131,7 @@ class RunCheckpoint:
         run_dir: Path,
         parts: dict[str, Any],
         buffers: dict[str, Any],
+        envs: tuple[Any, ...],
         run_state: dict,
         *,
         every: int,
@@ -138,6 +139,9 @@ class RunCheckpoint:
     ) -> None:
         self._buffers = buffers
         parts = {**parts, "run_state": run_state}
+        for name, env in zip(("env_noise", "eval_env_noise"), envs, strict=False):
+            if getattr(env, "transition_noise", None) is not None:
+                parts[name] = env.transition_noise
         parts.update({k: v for k, v in buffers.items() if v is not None})
         self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)
         self._run_state = run_state

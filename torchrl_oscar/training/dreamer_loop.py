@@ -21,7 +21,6 @@ Per real episode:
 from __future__ import annotations
 
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -98,12 +97,13 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
         "logger": {},
         "finished": False,
     }
-    parts = {"agent": agent, "update_ratio": schedule}
-    for name, one in (("env_noise", env), ("eval_env_noise", eval_env)):
-        if getattr(one, "transition_noise", None) is not None:
-            parts[name] = one.transition_noise
     checkpoint = RunCheckpoint.of_parts(
-        run_dir, parts, state, buffers={"replay": replay}, every=cfg.checkpoint_every
+        run_dir,
+        {"agent": agent, "update_ratio": schedule},
+        state,
+        buffers={"replay": replay},
+        envs=(env, eval_env),
+        every=cfg.checkpoint_every,
     )
     resumed_after = None
     if resume:
@@ -149,16 +149,16 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
             metrics.update({"train/return": episode_return, "train/length": data.shape[0]})
             # 2. the owed updates, once the warm-up has filled the replay
             if not random_actions or episode + 1 == algo.warmup_episodes:
-                sums: dict[str, float] = defaultdict(float)
+                sums: dict[str, torch.Tensor] = {}  # summed on the device, read once
                 n = schedule(state["env_steps"])
                 for _ in range(n):
                     sequences = replay.sample().reshape(algo.batch_size, algo.batch_length)
                     for key, value in agent.update(sequences).items():
-                        sums[key] += float(value)
+                        sums[key] = sums[key] + value if key in sums else value
                 state["updates"] += n
                 for key, total in sums.items():  # loss_model_reco -> loss/model_reco; others
                     name = key.removeprefix("loss_")  # (return_scale, actor_entropy, ...)
-                    metrics[f"loss/{name}" if name != key else f"dreamer/{key}"] = total / n
+                    metrics[f"loss/{name}" if name != key else f"dreamer/{key}"] = float(total) / n
             metrics["loss/updates"] = float(state["updates"])
             # 3. evaluation, logging, results, checkpoint
             eval_return = None
