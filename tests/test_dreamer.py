@@ -235,6 +235,25 @@ def test_a_restored_agent_continues_exactly() -> None:
             torch.testing.assert_close(got[key], value, rtol=0, atol=0, msg=str(key))
 
 
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_an_agent_built_on_the_gpu_acts_in_a_cpu_env_and_updates_there() -> None:
+    """``device=`` puts every network, buffer and the imagination env on the device; the real
+    env stays on the CPU (what benchmarks/gpu_check_dreamerv3.sh relies on)."""
+    device = torch.device("cuda")
+    agent = make_dreamer_v3(6, 1, DreamerV3Settings(**SMALL), device=device)
+    tensors = [*agent.loss.parameters(), *agent.loss.buffers()]
+    assert all(t.device.type == "cuda" for t in tensors)
+    assert agent.model_env.device.type == "cuda"
+    replay = agent.replay_buffer(2_000, batch=BATCH, length=LENGTH)
+    env = make_env("acrobot", seed=0, max_steps=100)
+    env.append_transform(agent.env_transforms())
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        data = env.rollout(100, agent.policy, auto_cast_to_device=True)
+    replay.extend(data.select(*REPLAY_KEYS))
+    metrics = agent.update(replay.sample().reshape(BATCH, LENGTH).to(device))
+    assert all(torch.isfinite(v).all() for v in metrics.values())
+
+
 # --------------------------------------------------------------------------- algo=dreamerv3
 
 #: a seconds-long DreamerV3 run: tiny networks, 80-step episodes, 20 updates per episode

@@ -74,8 +74,9 @@ def test_experiment_sweeps_the_papers_grid_with_resumable_job_folders(experiment
     params = dict(cfg.hydra.sweeper.params)
     assert params["seed"] == "range(10)"  # the paper's 10 seeds
     if experiment.endswith("_curves"):
-        assert params["algo"] == "oscar,sindy_sac,sac"
-        jobs = [[f"algo={a}", f"seed={s}"] for a in ("oscar", "sindy_sac", "sac") for s in (0, 9)]
+        assert params["algo"] == "oscar,sindy_sac,sac,dreamerv3"  # the paper's four
+        algos = ("oscar", "sindy_sac", "sac", "dreamerv3")
+        jobs = [[f"algo={a}", f"seed={s}"] for a in algos for s in (0, 9)]
     else:
         assert cfg.algo.name == "oscar"
         assert params["algo.ball.scale"] == "0.01,0.1,1.0"

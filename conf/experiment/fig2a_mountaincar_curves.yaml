@@ -1,5 +1,5 @@
 # @package _global_
-# Figure 2a: MountainCar learning curves, OSCAR vs SINDy-SAC vs SAC (the paper's per-task settings).
+# Figure 2a: MountainCar learning curves, OSCAR vs SINDy-SAC vs SAC vs DreamerV3 (the paper's per-task settings).
 # Run: oscar-train +experiment=fig2a_mountaincar_curves            (the paper's 10 seeds)
 #      oscar-train +experiment=fig2a_mountaincar_curves 'seed=range(5)' episodes=20
 # Jobs run in parallel with Hydra's joblib launcher (one job per core); on a cluster add
@@ -22,5 +22,5 @@ hydra:
     subdir: ${algo.name}_${oscar_seed_tag:${seed}}
   sweeper:
     params:
-      algo: oscar,sindy_sac,sac
+      algo: oscar,sindy_sac,sac,dreamerv3   # DreamerV3 at train ratio 256: 12–20 h per seed on one CPU core (docs/dreamerv3.md)
       seed: range(10)

@@ -311,10 +311,14 @@ def _module(net, in_keys, out_keys) -> TensorDictModule:
 
 
 def make_dreamer_v3(
-    obs_dim: int, action_dim: int, settings: DreamerV3Settings | None = None
+    obs_dim: int,
+    action_dim: int,
+    settings: DreamerV3Settings | None = None,
+    device: torch.device | str = "cpu",
 ) -> DreamerV3Agent:
     """Build a DreamerV3 agent for ``obs_dim``-dimensional observations (key ``"observation"``)
-    and actions in ``[-1, 1]^action_dim``.
+    and actions in ``[-1, 1]^action_dim``, its networks and imagination env on ``device`` (the
+    real env may stay on the CPU: roll it out with ``auto_cast_to_device=True``).
 
     Examples:
         >>> agent = make_dreamer_v3(2, 1, DreamerV3Settings(deter=16, hidden=8, stoch=4))
@@ -359,6 +363,9 @@ def make_dreamer_v3(
         features, action_dim, hidden=s.hidden, depth=s.layers, min_std=s.min_std, max_std=s.max_std
     )
     two_hot = SymExpTwoHot(s.reward_bins)
+    nets = (prior, posterior, encoder, decoder, reward_net, continuation_net, value_net, actor_net)
+    for net in (*nets, two_hot):
+        net.to(device)
 
     nxt = lambda key: ("next", key)  # noqa: E731
     rollout = RSSMRolloutV3(  # these exact keys take TorchRL's fast tensor path
@@ -395,11 +402,14 @@ def make_dreamer_v3(
         ),
         prior_shape=torch.Size([s.latent]),
         belief_shape=torch.Size([s.deter]),
+        device=device,
     )
-    model_env.observation_spec = Composite(state=Unbounded(s.latent), belief=Unbounded(s.deter))
+    model_env.observation_spec = Composite(
+        state=Unbounded(s.latent, device=device), belief=Unbounded(s.deter, device=device)
+    )
     model_env.state_spec = model_env.observation_spec.clone()
-    model_env.action_spec = Bounded(-1.0, 1.0, (action_dim,))
-    model_env.reward_spec = Unbounded((1,))
+    model_env.action_spec = Bounded(-1.0, 1.0, (action_dim,), device=device)
+    model_env.reward_spec = Unbounded((1,), device=device)
 
     continuation = TensorDictSequential(
         _module(continuation_net, ["belief", "state"], ["continue_logits"]),
@@ -468,6 +478,7 @@ def make_dreamer_v3(
         continuation_horizon=s.horizon,
         lmbda=s.lmbda,
     )
+    loss.to(device)  # its buffers too: the slow critic, the return normalisation
     parameters = list(
         dict.fromkeys([*world_model.parameters(), *actor.parameters(), *value_loss.parameters()])
     )
