@@ -66,6 +66,7 @@ def write_run(
     solved_return: float | None = 90.0,
     commit: str = "abc1234",
     noise: tuple[str, float] = ("none", 0.0),
+    train_ratio: float | None = None,
 ) -> Path:
     """A run folder as training writes it: one row per episode, 10 s per episode."""
     metadata = RunMetadata(
@@ -77,6 +78,7 @@ def write_run(
         solved_return=solved_return,
         noise_family=noise[0],
         noise_scale=noise[1],
+        train_ratio=train_ratio,
     )
     writer = ResultsWriter(folder, metadata)
     for episode, value in enumerate(returns, start=1):
@@ -403,6 +405,32 @@ def test_runs_under_different_noise_are_different_groups_compared_only_within_th
         for suffix in ("", "_iqm"):
             assert (tmp_path / f"{figure}{suffix}.png").is_file()
     assert "| Acrobot | SAC, student_t noise 0.5 | 2 |" in capsys.readouterr().out
+
+
+def test_dreamer_runs_at_different_train_ratios_are_different_groups_labelled_by_budget(
+    tmp_path,
+) -> None:
+    write_group(tmp_path / "oscar", [-100.0, -120.0], algo="oscar", env="acrobot")
+    write_group(tmp_path / "sac", [-500.0, -480.0], env="acrobot")
+    for ratio in (256.0, 32.0):
+        write_group(
+            tmp_path / f"dreamer{ratio:g}",
+            [-450.0, -500.0],
+            algo="dreamerv3",
+            env="acrobot",
+            train_ratio=ratio,
+        )
+    groups = group_runs(load_runs([tmp_path]))
+    assert [k.label for k in groups] == [
+        "OSCAR (λ = 0.1)",
+        "SAC",
+        "DreamerV3 (train ratio 32)",
+        "DreamerV3 (train ratio 256)",
+    ]
+    pairs = [(c.oscar.label, c.baseline.label) for c in improvements(groups, reps=REPS)]
+    assert ("OSCAR (λ = 0.1)", "DreamerV3 (train ratio 32)") in pairs
+    table = summary_table(groups, {"acrobot": -100.0}, reps=REPS)
+    assert "| Acrobot | DreamerV3 (train ratio 32) | 2 |" in table
 
 
 def test_summary_table_has_mean_std_and_iqm_columns(tmp_path) -> None:

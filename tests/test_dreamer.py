@@ -304,11 +304,12 @@ def test_a_dreamer_run_writes_what_every_run_writes_and_learns_from_its_replay(t
     cfg = compose([*TINY_DREAMER, "env=mountaincar", "episodes=3", f"run_dir={tmp_path}"])
     summary = run(cfg)
     meta, rows = read_run(tmp_path)
-    assert (meta.env, meta.algo, meta.seed, meta.ball_scale) == (
+    assert (meta.env, meta.algo, meta.seed, meta.ball_scale, meta.train_ratio) == (
         "mountaincar",
         "dreamerv3",
         0,
         None,
+        16.0,  # the budget is part of what the run is
     )
     assert [int(r["episode"]) for r in rows] == [1, 2, 3]
     assert not any(math.isnan(r["eval_return"]) for r in rows)  # eval_every=1

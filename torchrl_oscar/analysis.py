@@ -90,7 +90,7 @@ __all__ = [
     "summary_table",
 ]
 
-ALGO_LABELS = {"oscar": "OSCAR", "sindy_sac": "SINDy-SAC", "sac": "SAC"}
+ALGO_LABELS = {"oscar": "OSCAR", "sindy_sac": "SINDy-SAC", "sac": "SAC", "dreamerv3": "DreamerV3"}
 ENV_LABELS = {"mountaincar": "MountainCar", "acrobot": "Acrobot", "swingup": "Swing-up"}
 #: the algorithm whose groups are compared with every other group of their env
 OSCAR = "oscar"
@@ -117,6 +117,7 @@ class GroupKey:
     ball_scale: float | None = None
     noise_family: str = "none"
     noise_scale: float = 0.0
+    train_ratio: float | None = None
 
     @property
     def noise(self) -> str:
@@ -135,10 +136,13 @@ class GroupKey:
 
     @property
     def label(self) -> str:
-        """Legend label, e.g. ``"OSCAR (λ = 0.1)"``, ``"SAC, laplace noise 0.5"``."""
+        """Legend label, e.g. ``"OSCAR (λ = 0.1)"``, ``"SAC, laplace noise 0.5"``,
+        ``"DreamerV3 (train ratio 32)"``."""
         name = ALGO_LABELS.get(self.algo, self.algo)
         if self.ball_scale is not None:
             name = f"{name} (λ = {self.ball_scale:g})"
+        if self.train_ratio is not None:
+            name = f"{name} (train ratio {self.train_ratio:g})"
         return f"{name}, {self.noise}" if self.noise else name
 
 
@@ -166,6 +170,7 @@ class RunResults:
             None if m.ball_scale is None else float(m.ball_scale),
             m.noise_family,
             float(m.noise_scale),
+            None if m.train_ratio is None else float(m.train_ratio),
         )
 
     @property
@@ -232,8 +237,9 @@ def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
 
 
 def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
-    """Runs by ``(env, noise, algo, λ)``; groups ordered by env, noise (none first, then by
-    family and scale), algorithm (OSCAR, SINDy-SAC, SAC), λ; runs by seed.
+    """Runs by ``(env, noise, algo, λ, train ratio)``; groups ordered by env, noise (none
+    first, then by family and scale), algorithm (OSCAR, SINDy-SAC, SAC, DreamerV3), λ, train
+    ratio; runs by seed.
 
     Raises:
         ValueError: two runs of one group have the same seed (the same run copied twice?).
@@ -247,7 +253,8 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
         algo = order.index(key.algo) if key.algo in order else len(order)
         noisy = key.noise_family != "none"
         scale = -1.0 if key.ball_scale is None else key.ball_scale
-        return key.env, noisy, key.noise_family, key.noise_scale, algo, key.algo, scale
+        ratio = -1.0 if key.train_ratio is None else key.train_ratio
+        return key.env, noisy, key.noise_family, key.noise_scale, algo, key.algo, scale, ratio
 
     result = {}
     for key in sorted(groups, key=rank):

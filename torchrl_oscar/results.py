@@ -60,7 +60,7 @@ class RunMetadata:
 
     Attributes:
         env: task name (``mountaincar``, ``acrobot``, ``swingup``).
-        algo: algorithm name (``oscar``, ``sindy_sac``, ``sac``).
+        algo: algorithm name (``oscar``, ``sindy_sac``, ``sac``, ``dreamerv3``).
         seed: the run's seed.
         ball_scale: λ for algorithms that sample models from the ball (OSCAR); ``None`` else.
         commit: ``git describe --dirty`` of the code that started the run.
@@ -69,6 +69,8 @@ class RunMetadata:
         noise_family: the real env's transition noise (``env.noise.family``; ``"none"`` for runs
             written before noise existed).
         noise_scale: its scale (``env.noise.scale``), in units of the typical one-step change.
+        train_ratio: replayed steps per real step (``algo.train_ratio``) of algorithms that
+            train on replayed sequences (DreamerV3); ``None`` else. It is part of the budget.
     """
 
     env: str
@@ -80,6 +82,7 @@ class RunMetadata:
     resumes: list[dict[str, Any]] = field(default_factory=list)
     noise_family: str = "none"
     noise_scale: float = 0.0
+    train_ratio: float | None = None
 
     @property
     def commits(self) -> list[str]:

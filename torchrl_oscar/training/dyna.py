@@ -668,6 +668,7 @@ def run_metadata(
         return metadata
     samples_models = model_kind(cfg) == "ensemble"  # only then is λ part of what the run is
     noise = OmegaConf.select(cfg, "env.noise") or {}
+    train_ratio = OmegaConf.select(cfg, "algo.train_ratio")
     return RunMetadata(
         env=task.name,
         algo=cfg.algo.name,
@@ -677,6 +678,7 @@ def run_metadata(
         solved_return=task.solved_return,
         noise_family=str(noise.get("family", "none")),
         noise_scale=float(noise.get("scale", 0.0)),
+        train_ratio=None if train_ratio is None else float(train_ratio),
     )
 
 
