@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 from omegaconf import OmegaConf
-from training_utils import tiny, train_cli, wait_for_rows
+from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
 from torchrl_oscar.results import read_run
 from torchrl_oscar.training import ConfigError, compose, run
@@ -183,7 +183,7 @@ def test_each_seed_gets_its_own_wandb_run(tmp_path) -> None:
         (offline,) = sorted((tmp_path / f"seed{k}" / "wandb").glob("offline-run-*"))
         (record,) = offline.glob("run-*.wandb")
         ids.append(record.stem)
-        blob = record.read_bytes()
+        blob = wandb_record(offline, [b"train/return", b"loss/qvalue"])
         assert b"train/return" in blob and b"loss/qvalue" in blob
         assert str(tmp_path / f"seed{k}").encode() in blob  # its config's run_dir
     assert ids[0] != ids[1]

@@ -20,7 +20,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import ExplorationType, set_exploration_type
-from training_utils import tiny, train_cli, wait_for_rows
+from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
 from torchrl_oscar.tasks import get_task
@@ -180,15 +180,16 @@ def test_wandb_offline_run_holds_our_metrics_and_a_resume_continues_its_id(tmp_p
     run(compose(tiny("oscar", "mountaincar", tmp_path, "logger=wandb")))
     runs = _wandb_runs(tmp_path)
     assert len(runs) == 1
-    blobs = b"".join(p.read_bytes() for p in runs[0].rglob("*.wandb"))
-    for key in (b"train/return", b"loss/qvalue", b"model/one_step_error_ratio", b"model/equations"):
+    keys = [b"train/return", b"loss/qvalue", b"model/one_step_error_ratio", b"model/equations"]
+    blobs = wandb_record(runs[0], keys)
+    for key in keys:
         assert key in blobs, key
     run_id = _wandb_id(runs[0])
     more = ["logger=wandb", "episodes=3", "resume=auto"]
     run(compose(tiny("oscar", "mountaincar", tmp_path, *more)))
     resumed = [r for r in _wandb_runs(tmp_path) if r != runs[0]]
     assert [_wandb_id(r) for r in resumed] == [run_id]  # the same W&B run
-    record = b"".join(p.read_bytes() for p in resumed[0].rglob("*.wandb"))
+    record = wandb_record(resumed[0], [run_id.encode(), b"_step"])
     assert run_id.encode() in record and b"_step" in record  # rewound: resume_from=<id>?_step=
 
 

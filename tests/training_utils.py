@@ -59,3 +59,15 @@ def wait_for_rows(run_dir: Path, n: int, process: subprocess.Popen, timeout: flo
         assert process.poll() is None, process.communicate()
         time.sleep(0.05)
     raise AssertionError(f"no {n} rows within {timeout} s")
+
+
+def wandb_record(offline_run: Path, keys: list[bytes], timeout_s: float = 60.0) -> bytes:
+    """The run's ``.wandb`` records once they hold ``keys``. W&B's service process writes them
+    after ``finish()`` has returned (under load the file can still be its bare header), so
+    this waits for them rather than reading once; what is missing after the timeout fails."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        record = b"".join(p.read_bytes() for p in offline_run.rglob("*.wandb"))
+        if all(key in record for key in keys) or time.monotonic() > deadline:
+            return record
+        time.sleep(0.5)
