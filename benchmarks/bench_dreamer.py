@@ -39,6 +39,7 @@ from torchrl_oscar.agents.dreamer import REPLAY_KEYS, make_dreamer_v3  # noqa: E
 from torchrl_oscar.envs import make_env  # noqa: E402
 
 BATCH, LENGTH = 16, 64
+PAPER_TRAIN_RATIO = 256  # replayed steps per real step (docs/dreamerv3.md)
 #: the paper's real-episode budgets and the tasks' episode caps (DESIGN.md §2)
 PAPER_BUDGET = {"mountaincar": (100, 999), "acrobot": (200, 500), "swingup": (300, 1000)}
 
@@ -51,6 +52,11 @@ def _acting_episode(agent, env) -> tuple[object, float]:
             env.max_steps, agent.policy, break_when_any_done=True, auto_cast_to_device=True
         )
     return data, (time.perf_counter() - start) / data.shape[0]
+
+
+def _updates_owed(steps: int) -> float:
+    """Updates a real episode of ``steps`` steps owes at the paper's train ratio."""
+    return steps * PAPER_TRAIN_RATIO / (BATCH * LENGTH)
 
 
 def _oscar_sac_update(device: str):
@@ -83,7 +89,7 @@ def bench(device: str, threads: int, episodes: int, real_episode: bool) -> list[
         start = time.perf_counter()
         data, _ = _acting_episode(agent, env)
         replay.extend(data.select(*REPLAY_KEYS))
-        owed = round(data.shape[0] * 256 / (BATCH * LENGTH))
+        owed = round(_updates_owed(data.shape[0]))
         for _ in range(owed):
             update()
         print(
@@ -92,7 +98,7 @@ def bench(device: str, threads: int, episodes: int, real_episode: bool) -> list[
         )
     rows = []
     for name, (n_episodes, steps) in PAPER_BUDGET.items():
-        owed = steps * 256 / (BATCH * LENGTH)
+        owed = _updates_owed(steps)
         episode_s = owed * update_s + steps * act_s
         rows.append([name, steps, owed, episode_s, episode_s * n_episodes / 3600, n_episodes])
     print_table(
