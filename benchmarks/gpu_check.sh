@@ -3,14 +3,7 @@
 #   bash benchmarks/gpu_check.sh            (about 5 minutes; prints tables, writes nothing)
 # Times: bare SAC update, full imagined step (K = 1), K = 10 seeds in one step (fp32, bf16),
 # and two real MountainCar episodes (N_m = 1000) of one seed and of five seeds in one process.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-PY=${PY:-.venv/bin/python}
-$PY - <<'PY'
-import torch
-assert torch.cuda.is_available(), "no CUDA device: this check needs a GPU"
-print(torch.cuda.get_device_name(0), "torch", torch.__version__)
-PY
+source "$(dirname "$0")/_require_gpu.sh"
 $PY benchmarks/bench_training.py --device cuda --no-save --episode-steps 1000
 # a real run end to end on the device: 5 seeds, 2 episodes, bf16
 tmp=$(mktemp -d)

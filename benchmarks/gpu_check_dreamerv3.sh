@@ -4,12 +4,5 @@
 # Prints one update at 16 x 64, one acting step, the OSCAR SAC update on the same device, one
 # real Acrobot episode with the 125 updates it owes at train ratio 256, and the projected cost of
 # the paper's budgets (docs/dreamerv3.md).
-set -euo pipefail
-cd "$(dirname "$0")/.."
-PY=${PY:-.venv/bin/python}
-$PY - <<'PY'
-import torch
-assert torch.cuda.is_available(), "no CUDA device: this check needs a GPU"
-print(torch.cuda.get_device_name(0), "torch", torch.__version__)
-PY
+source "$(dirname "$0")/_require_gpu.sh"
 $PY benchmarks/bench_dreamer.py --device cuda --no-save --real-episode
