@@ -363,9 +363,6 @@ def make_dreamer_v3(
         features, action_dim, hidden=s.hidden, depth=s.layers, min_std=s.min_std, max_std=s.max_std
     )
     two_hot = SymExpTwoHot(s.reward_bins)
-    nets = (prior, posterior, encoder, decoder, reward_net, continuation_net, value_net, actor_net)
-    for net in (*nets, two_hot):
-        net.to(device)
 
     nxt = lambda key: ("next", key)  # noqa: E731
     rollout = RSSMRolloutV3(  # these exact keys take TorchRL's fast tensor path
@@ -478,7 +475,7 @@ def make_dreamer_v3(
         continuation_horizon=s.horizon,
         lmbda=s.lmbda,
     )
-    loss.to(device)  # its buffers too: the slow critic, the return normalisation
+    loss.to(device)  # it holds every network (the policy's and model_env's too) and the buffers
     parameters = list(
         dict.fromkeys([*world_model.parameters(), *actor.parameters(), *value_loss.parameters()])
     )
