@@ -5,8 +5,8 @@
 - ``dreamerv3_act_ms_per_step``: milliseconds of one acting step (encoder, RSSM filter, actor)
   in a real Acrobot episode;
 - ``dreamerv3_update_over_oscar_sac_update_ratio``: the update against one OSCAR SAC update
-  (K = 1, fp32, MountainCar b = 512, the paper's networks; ``bench_training.py``) timed in the
-  same process.
+  (K = 1, fp32, MountainCar b = 512, the paper's networks: ``_oscar_group.py``, the group
+  ``bench_training.py`` times) timed in the same process.
 
 The table also projects, from these two times, what one real episode and the paper's budget
 (100 / 200 / 300 episodes of MountainCar / Acrobot / Swing-up at train ratio 256) cost.
@@ -31,7 +31,7 @@ from _common import print_table, record, save_records, set_threads, time_call
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 warnings.filterwarnings("ignore", category=UserWarning)
 
-import bench_training  # noqa: E402  (the OSCAR update the ratio is taken against)
+from _oscar_group import mountaincar_group, steppers  # noqa: E402  (the ratio's baseline)
 from torchrl.envs import ExplorationType, set_exploration_type  # noqa: E402
 
 from torchrl_oscar import get_task  # noqa: E402
@@ -61,8 +61,7 @@ def _updates_owed(steps: int) -> float:
 
 def _oscar_sac_update(device: str):
     """One OSCAR SAC update (K = 1, fp32, MountainCar b = 512), the baseline of the ratio."""
-    bench_training.DEVICE = device
-    _, bare_update, _ = bench_training._steppers(bench_training._group(1, "fp32"))
+    _, bare_update, _ = steppers(mountaincar_group(1, "fp32", device=device))
     return bare_update
 
 

@@ -32,62 +32,13 @@ from _common import print_table, record, save_records, set_threads
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 warnings.filterwarnings("ignore", category=UserWarning)
 
-from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
+from _oscar_group import mountaincar_group, steppers  # noqa: E402
 from torchrl.objectives import SACLoss, SoftUpdate  # noqa: E402
 
-from torchrl_oscar import get_task  # noqa: E402
 from torchrl_oscar.results import read_run  # noqa: E402
 from torchrl_oscar.training import compose, run  # noqa: E402
-from torchrl_oscar.training.config import seed_configs  # noqa: E402
-from torchrl_oscar.training.factories import REAL_KEYS, make_seed_group  # noqa: E402
 
 STEPS = 20
-
-
-DEVICE = "cpu"
-
-
-def _group(k: int, precision: str, compiled: bool = False):
-    """K MountainCar seeds after one random episode each: SINDy fitted, ball fed."""
-    seeds = ",".join(str(s) for s in range(k))
-    cfg = compose(
-        [
-            f"device={DEVICE}",
-            "env=mountaincar",
-            "algo=oscar",
-            f"seed=[{seeds}]",
-            f"precision={precision}",
-            f"compile={str(compiled).lower()}",
-            "run_dir=unused",
-        ]
-    )
-    group = make_seed_group(seed_configs(cfg), get_task("mountaincar"))
-    for c in group.seeds:
-        data = c.env.rollout(999, break_when_any_done=False)
-        c.real_buffer.extend(data.select(*REAL_KEYS))
-        obs, act, nxt = data["observation"], data["action"], data["next", "observation"]
-        c.sindy.fit(obs, act, nxt)
-        c.ball.update(c.library(torch.cat([obs, act], -1).double()), c.sindy.predict(obs, act))
-    return group
-
-
-def _steppers(group):
-    """(full imagined step, bare update on a fixed imagined batch) for a seed group."""
-    state = {"td": group.model_env.reset()}
-
-    def full_step():
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            td = group.imagine_policy(state["td"])
-        transition, state["td"] = group.model_env.step_and_maybe_reset(td)
-        group.learner.update(transition)
-
-    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        batch = group.model_env.step(group.imagine_policy(group.model_env.reset()))
-
-    def bare_update():
-        group.learner.update(batch)
-
-    return full_step, bare_update, batch
 
 
 def _torchrl_update(group, batch):
@@ -136,17 +87,20 @@ def _time(fns: dict, rounds: int = 3) -> dict[str, float]:
     return {name: min(ts) for name, ts in timings.items()}
 
 
-def bench_steps(threads: int) -> list[dict]:
+def bench_steps(threads: int, device: str) -> list[dict]:
     groups = {
-        ("fp32", 1, False): _group(1, "fp32"),
-        ("fp32", 10, False): _group(10, "fp32"),
-        ("bf16", 10, False): _group(10, "bf16"),
-        ("bf16", 10, True): _group(10, "bf16", compiled=True),
-        ("bf16", 1, False): _group(1, "bf16"),
+        (precision, k, compiled): mountaincar_group(k, precision, compiled=compiled, device=device)
+        for precision, k, compiled in (
+            ("fp32", 1, False),
+            ("fp32", 10, False),
+            ("bf16", 10, False),
+            ("bf16", 10, True),
+            ("bf16", 1, False),
+        )
     }
     fns, k_of = {}, {}
     for (precision, k, compiled), group in groups.items():
-        full, bare, batch = _steppers(group)
+        full, bare, batch = steppers(group)
         tag = f"K={k} {precision}" + (" compiled" if compiled else "")
         fns[f"{tag} full step"], k_of[f"{tag} full step"] = full, k
         if k == 1:
@@ -185,14 +139,14 @@ def bench_steps(threads: int) -> list[dict]:
     return [record(name, value, "x", threads) for name, value in ratios.items()]
 
 
-def bench_episodes(threads: int, imagined_steps: int, precision: str) -> list[dict]:
+def bench_episodes(threads: int, imagined_steps: int, precision: str, device: str) -> list[dict]:
     """Two real episodes (warm-up, then one with imagination) of 1 seed and of 5 seeds."""
     walls = {}
     for seeds in ("[0]", "[0,1,2,3,4]"):
         with tempfile.TemporaryDirectory() as tmp:
             cfg = compose(
                 [
-                    f"device={DEVICE}",
+                    f"device={device}",
                     "env=mountaincar",
                     "algo=oscar",
                     "episodes=2",
@@ -231,13 +185,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--device", default="cpu", help="cpu or cuda (benchmarks/gpu_check.sh)")
     parser.add_argument("--no-save", action="store_true", help="do not update results.json")
     args = parser.parse_args(argv)
-    global DEVICE
-    DEVICE = args.device
     threads = set_threads(1)
-    records = bench_steps(threads)
+    records = bench_steps(threads, args.device)
     if not args.skip_episodes:
         for precision in ("fp32", "bf16"):
-            records += bench_episodes(threads, args.episode_steps, precision)
+            records += bench_episodes(threads, args.episode_steps, precision, args.device)
     if not args.no_save:
         save_records(records)
     return records
