@@ -67,6 +67,7 @@ def write_run(
     commit: str = "abc1234",
     noise: tuple[str, float] = ("none", 0.0),
     train_ratio: float | None = None,
+    precision: str = "fp32",
 ) -> Path:
     """A run folder as training writes it: one row per episode, 10 s per episode."""
     metadata = RunMetadata(
@@ -79,6 +80,7 @@ def write_run(
         noise_family=noise[0],
         noise_scale=noise[1],
         train_ratio=train_ratio,
+        precision=precision,
     )
     writer = ResultsWriter(folder, metadata)
     for episode, value in enumerate(returns, start=1):
@@ -431,6 +433,23 @@ def test_dreamer_runs_at_different_train_ratios_are_different_groups_labelled_by
     assert ("OSCAR (λ = 0.1)", "DreamerV3 (train ratio 32)") in pairs
     table = summary_table(groups, {"acrobot": -100.0}, reps=REPS)
     assert "| Acrobot | DreamerV3 (train ratio 32) | 2 |" in table
+
+
+def test_bf16_runs_are_not_seeds_of_the_fp32_experiment(tmp_path) -> None:
+    write_group(tmp_path / "fp32", [-100.0, -120.0], algo="oscar", env="acrobot")
+    write_group(tmp_path / "bf16", [-300.0, -500.0], algo="oscar", env="acrobot", precision="bf16")
+    write_group(tmp_path / "sac", [-500.0, -480.0], env="acrobot")
+    groups = group_runs(load_runs([tmp_path]))
+    assert [k.label for k in groups] == ["OSCAR (λ = 0.1)", "OSCAR (λ = 0.1), bf16", "SAC"]
+    assert [len(runs) for runs in groups.values()] == [2, 2, 2]
+    table = summary_table(groups, {"acrobot": -100.0}, reps=REPS)
+    assert "| Acrobot | OSCAR (λ = 0.1), bf16 | 2 |" in table
+    # a run.json written before precision was recorded reads as fp32
+    legacy = tmp_path / "fp32" / "none0.0_oscar_0.1_seed0" / "run.json"
+    data = json.loads(legacy.read_text())
+    del data["precision"]
+    legacy.write_text(json.dumps(data))
+    assert read_metadata(legacy.parent).precision == "fp32"
 
 
 def test_summary_table_has_mean_std_and_iqm_columns(tmp_path) -> None:

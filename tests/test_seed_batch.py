@@ -124,6 +124,13 @@ def test_bad_seed_lists_and_precisions_fail_before_training(override, message, t
     assert not any(tmp_path.iterdir())
 
 
+def test_a_bf16_run_records_its_precision_so_it_is_not_pooled_with_fp32_runs(tmp_path) -> None:
+    run(compose(tiny("oscar", "mountaincar", tmp_path, "precision=bf16")))
+    meta, rows = read_run(tmp_path)
+    assert meta.precision == "bf16"
+    assert len(rows) == 2
+
+
 def test_default_run_folder_names_the_seeds() -> None:
     cfg = compose(["seed=[0,1,2]"])
     assert "_seeds0-2_" in str(cfg.run_dir)

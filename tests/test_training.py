@@ -40,7 +40,7 @@ def test_smoke_run_of_every_algorithm_on_every_env(algo, env, tmp_path) -> None:
     assert len(summary.returns) == 2
     meta, rows = read_run(tmp_path)
     assert [int(r["episode"]) for r in rows] == [1, 2]
-    assert (meta.env, meta.algo, meta.seed) == (env, algo, 0)
+    assert (meta.env, meta.algo, meta.seed, meta.precision) == (env, algo, 0, "fp32")
     assert (meta.ball_scale is not None) == (algo == "oscar")  # only OSCAR samples from the ball
     assert all(r["length"] <= 60 for r in rows)
     assert rows[-1]["env_steps"] == sum(r["length"] for r in rows)

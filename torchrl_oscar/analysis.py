@@ -118,6 +118,7 @@ class GroupKey:
     noise_family: str = "none"
     noise_scale: float = 0.0
     train_ratio: float | None = None
+    precision: str = "fp32"
 
     @property
     def noise(self) -> str:
@@ -137,12 +138,14 @@ class GroupKey:
     @property
     def label(self) -> str:
         """Legend label, e.g. ``"OSCAR (λ = 0.1)"``, ``"SAC, laplace noise 0.5"``,
-        ``"DreamerV3 (train ratio 32)"``."""
+        ``"DreamerV3 (train ratio 32)"``, ``"OSCAR (λ = 1), bf16"``."""
         name = ALGO_LABELS.get(self.algo, self.algo)
         if self.ball_scale is not None:
             name = f"{name} (λ = {self.ball_scale:g})"
         if self.train_ratio is not None:
             name = f"{name} (train ratio {self.train_ratio:g})"
+        if self.precision != "fp32":
+            name = f"{name}, {self.precision}"
         return f"{name}, {self.noise}" if self.noise else name
 
 
@@ -171,6 +174,7 @@ class RunResults:
             m.noise_family,
             float(m.noise_scale),
             None if m.train_ratio is None else float(m.train_ratio),
+            m.precision,
         )
 
     @property
@@ -237,9 +241,9 @@ def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
 
 
 def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
-    """Runs by ``(env, noise, algo, λ, train ratio)``; groups ordered by env, noise (none
-    first, then by family and scale), algorithm (OSCAR, SINDy-SAC, SAC, DreamerV3), λ, train
-    ratio; runs by seed.
+    """Runs by ``(env, noise, algo, λ, train ratio, precision)``; groups ordered by env, noise
+    (none first, then by family and scale), algorithm (OSCAR, SINDy-SAC, SAC, DreamerV3), λ,
+    train ratio, precision (fp32 first); runs by seed.
 
     Raises:
         ValueError: two runs of one group have the same seed (the same run copied twice?).
@@ -254,7 +258,19 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
         noisy = key.noise_family != "none"
         scale = -1.0 if key.ball_scale is None else key.ball_scale
         ratio = -1.0 if key.train_ratio is None else key.train_ratio
-        return key.env, noisy, key.noise_family, key.noise_scale, algo, key.algo, scale, ratio
+        low = key.precision != "fp32"
+        return (
+            key.env,
+            noisy,
+            key.noise_family,
+            key.noise_scale,
+            algo,
+            key.algo,
+            scale,
+            ratio,
+            low,
+            key.precision,
+        )
 
     result = {}
     for key in sorted(groups, key=rank):

@@ -71,6 +71,9 @@ class RunMetadata:
         noise_scale: its scale (``env.noise.scale``), in units of the typical one-step change.
         train_ratio: replayed steps per real step (``algo.train_ratio``) of algorithms that
             train on replayed sequences (DreamerV3); ``None`` else. It is part of the budget.
+        precision: what the agent's networks compute in (``precision``: ``"fp32"``, or
+            ``"bf16"``); a bf16 run is not a seed of the fp32 experiment. ``"fp32"`` for runs
+            written before it was recorded.
     """
 
     env: str
@@ -83,6 +86,7 @@ class RunMetadata:
     noise_family: str = "none"
     noise_scale: float = 0.0
     train_ratio: float | None = None
+    precision: str = "fp32"
 
     @property
     def commits(self) -> list[str]:

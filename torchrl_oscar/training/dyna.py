@@ -679,6 +679,7 @@ def run_metadata(
         noise_family=str(noise.get("family", "none")),
         noise_scale=float(noise.get("scale", 0.0)),
         train_ratio=None if train_ratio is None else float(train_ratio),
+        precision=str(cfg.get("precision", "fp32")),
     )
 
 
