@@ -9,7 +9,11 @@
   implementation before K-seed batching);
 - ``mountaincar_episode_per_seed_speedup_k5``: real MountainCar episodes, 5 seeds in one process
   against one seed, same config (``--episode-steps`` imagined steps, default 1000 of the
-  paper's 5000, so the script ends in minutes).
+  paper's 5000, so the script ends in minutes);
+- ``bf16_over_fp32_layer_time_{mountaincar_in,acrobot_in,hidden}``: one stacked layer of the
+  ten seeds' two critics (a ``[20, b, in] x [20, in, 256]`` ``baddbmm``) in bf16 over fp32.
+  Below 1 only where the CPU has fast bf16 kernels (AVX-512 or AMX; the table says which);
+  on an AVX2-only CPU bf16 is emulated and every bf16 row of the step table is slow.
 
 Run: ``python benchmarks/bench_training.py`` (one thread; prints tables, updates results.json).
 All ratios come from timings interleaved in this one process.
@@ -27,7 +31,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import print_table, record, save_records, set_threads
+from _common import print_table, record, save_records, set_threads, time_call
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 warnings.filterwarnings("ignore", category=UserWarning)
@@ -35,6 +39,7 @@ warnings.filterwarnings("ignore", category=UserWarning)
 from _oscar_group import mountaincar_group, steppers  # noqa: E402
 from torchrl.objectives import SACLoss, SoftUpdate  # noqa: E402
 
+from torchrl_oscar.agents.sac import cpu_has_fast_bf16  # noqa: E402
 from torchrl_oscar.results import read_run  # noqa: E402
 from torchrl_oscar.training import compose, run  # noqa: E402
 
@@ -85,6 +90,39 @@ def _time(fns: dict, rounds: int = 3) -> dict[str, float]:
                 fn()
             timings.setdefault(name, []).append((time.perf_counter() - start) / STEPS)
     return {name: min(ts) for name, ts in timings.items()}
+
+
+#: (name, rows b, inputs) of the critic layers timed: MountainCar's and Acrobot's first layers
+#: (``s ‖ vec(W) ‖ a``: 2 + 56 + 1 = 59, 6 + 330 + 1 = 337 inputs), the hidden 256 × 256
+LAYERS = (("mountaincar_in", 512, 59), ("acrobot_in", 256, 337), ("hidden", 512, 256))
+
+
+def bench_layer_precisions(threads: int, device: str) -> list[dict]:
+    """One stacked critic layer of ten seeds (two critics each), bf16 against fp32."""
+    rows, records = [], []
+    for name, b, inputs in LAYERS:
+        times = {}
+        for dtype in (torch.float32, torch.bfloat16):
+            g = torch.Generator().manual_seed(0)
+            x, w, bias = (
+                torch.randn(shape, generator=g).to(device, dtype)
+                for shape in ((20, b, inputs), (20, inputs, 256), (20, 1, 256))
+            )
+            times[dtype] = time_call(lambda x=x, w=w, bias=bias: torch.baddbmm(bias, x, w))
+        ratio = times[torch.bfloat16] / times[torch.float32]
+        rows.append(
+            [name, b, inputs, times[torch.float32] * 1e3, times[torch.bfloat16] * 1e3, ratio]
+        )
+        records.append(record(f"bf16_over_fp32_layer_time_{name}", ratio, "x", threads))
+    fast = device != "cpu" or cpu_has_fast_bf16()
+    capability = torch.backends.cpu.get_cpu_capability() if device == "cpu" else device
+    print_table(
+        f"One stacked critic layer, 20 members, {threads} thread, {capability}, "
+        f"fast bf16 kernels: {'yes' if fast else 'no'}",
+        ["layer", "b", "inputs", "fp32 ms", "bf16 ms", "bf16 / fp32"],
+        rows,
+    )
+    return records
 
 
 def bench_steps(threads: int, device: str) -> list[dict]:
@@ -186,7 +224,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--no-save", action="store_true", help="do not update results.json")
     args = parser.parse_args(argv)
     threads = set_threads(1)
-    records = bench_steps(threads, args.device)
+    records = bench_layer_precisions(threads, args.device)
+    records += bench_steps(threads, args.device)
     if not args.skip_episodes:
         for precision in ("fp32", "bf16"):
             records += bench_episodes(threads, args.episode_steps, precision, args.device)

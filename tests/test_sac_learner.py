@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 import functools
+import warnings
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,6 +15,7 @@ from torchrl.objectives import SACLoss
 
 from torchrl_oscar.agents import SACLearner, make_actor, make_critic
 from torchrl_oscar.agents.adam import SeedStackedAdam
+from torchrl_oscar.agents.sac import cpu_has_fast_bf16
 
 OBS = Composite(observation=Unbounded((3,)), W=Unbounded((2, 4)))
 ACTION = Bounded(-torch.ones(2), torch.ones(2), (2,))
@@ -285,6 +288,33 @@ def test_bf16_computes_close_to_fp32_and_keeps_fp32_state() -> None:
     bf16.update(batch)
     assert all(p.dtype == torch.float32 for p in bf16.actor.parameters())
     assert all(t.dtype == torch.float32 for t in bf16.optimizers["critic"].exp_avg)
+
+
+def _cpuinfo_flags() -> set[str] | None:
+    info = Path("/proc/cpuinfo")
+    if not info.is_file():
+        return None
+    lines = [line for line in info.read_text().splitlines() if line.startswith("flags")]
+    return set(lines[0].split(":", 1)[1].split()) if lines else None
+
+
+def test_fast_bf16_detection_matches_the_cpu_flags() -> None:
+    """oneDNN runs bf16 natively on AVX-512 (BW, VL, DQ), AVX-512-bf16 or AMX-bf16 CPUs."""
+    flags = _cpuinfo_flags()
+    if flags is None or not ({"avx2", "avx512f"} & flags):
+        pytest.skip("needs an x86 Linux machine (reads /proc/cpuinfo)")
+    avx512_core = {"avx512bw", "avx512vl", "avx512dq"} <= flags
+    assert cpu_has_fast_bf16() == (avx512_core or bool({"avx512_bf16", "amx_bf16"} & flags))
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_bf16_on_a_cpu_without_fast_bf16_warns_and_nothing_else_does(precision) -> None:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _learner(1, precision=precision)
+    slow = [w for w in caught if "fast bfloat16" in str(w.message)]
+    expected = precision == "bf16" and not cpu_has_fast_bf16()
+    assert len(slow) == int(expected), [str(w.message) for w in caught]
 
 
 def test_bad_arguments_are_named() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 from collections.abc import Sequence
 from typing import Any, Literal
 
@@ -27,10 +28,25 @@ from torchrl_oscar.agents.adam import SeedStackedAdam
 from torchrl_oscar.agents.ensemble import StackedMLP
 from torchrl_oscar.agents.networks import FlatConcatMLP, GaussianPolicyNet
 
-__all__ = ["PRECISIONS", "Precision", "SACLearner", "SeedLearnerState"]
+__all__ = ["PRECISIONS", "Precision", "SACLearner", "SeedLearnerState", "cpu_has_fast_bf16"]
 
 Precision = Literal["fp32", "bf16"]
 PRECISIONS: tuple[Precision, ...] = ("fp32", "bf16")
+
+
+def cpu_has_fast_bf16() -> bool:
+    """Whether this CPU runs oneDNN's bfloat16 kernels (AVX-512 or better, e.g. AMX).
+
+    Without them (an AVX2-only CPU) bfloat16 matmuls are emulated: one stacked layer of the
+    paper's critics took 19–67× as long as in fp32 on a 2-core AVX2 AMD EPYC
+    (``benchmarks/bench_training.py``, ``bf16_over_fp32_layer_time_*``).
+    """
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a build without oneDNN
+        return False
+
+
 #: what :meth:`SACLearner.pop_metrics` reports per seed (means over the updates since the last)
 METRICS = ("loss/actor", "loss/qvalue", "loss/alpha", "loss/alpha_value", "loss/entropy")
 
@@ -136,6 +152,14 @@ class SACLearner:
         self.precision: Precision = precision
         self.fixed_alpha = bool(fixed_alpha)
         template = actors[0]
+        device = next(template.parameters()).device
+        if precision == "bf16" and device.type == "cpu" and not cpu_has_fast_bf16():
+            warnings.warn(
+                "precision='bf16' on a CPU without fast bfloat16 kernels (it needs AVX-512 or "
+                "AMX): the networks' matmuls are emulated and run tens of times slower than "
+                "fp32; use precision='fp32' here",
+                stacklevel=2,
+            )
         policy_nets = [a.module[0].module for a in actors]
         if not all(isinstance(n, GaussianPolicyNet) for n in policy_nets):
             raise TypeError("SACLearner needs actors built by torchrl_oscar.agents.make_actor")
