@@ -299,12 +299,14 @@ def _cpuinfo_flags() -> set[str] | None:
 
 
 def test_fast_bf16_detection_matches_the_cpu_flags() -> None:
-    """oneDNN runs bf16 natively on AVX-512 (BW, VL, DQ), AVX-512-bf16 or AMX-bf16 CPUs."""
+    """oneDNN runs bf16 natively on AVX-512 (BW, VL, DQ), AVX-NE-CONVERT, AVX-512-bf16 or
+    AMX-bf16 CPUs (PyTorch's ``mkldnn_bf16_device_check``)."""
     flags = _cpuinfo_flags()
     if flags is None or not ({"avx2", "avx512f"} & flags):
         pytest.skip("needs an x86 Linux machine (reads /proc/cpuinfo)")
     avx512_core = {"avx512bw", "avx512vl", "avx512dq"} <= flags
-    assert cpu_has_fast_bf16() == (avx512_core or bool({"avx512_bf16", "amx_bf16"} & flags))
+    native = {"avx_ne_convert", "avx512_bf16", "amx_bf16"} & flags
+    assert cpu_has_fast_bf16() == (avx512_core or bool(native))
 
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
