@@ -26,7 +26,7 @@ example: venv
 	$(PY) examples/compose_modules.py
 
 test: venv
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 test-slow: venv
 	$(PY) -m pytest -q -m slow
