@@ -100,6 +100,7 @@ LAYERS = (("mountaincar_in", 512, 59), ("acrobot_in", 256, 337), ("hidden", 512,
 def bench_layer_precisions(threads: int, device: str) -> list[dict]:
     """One stacked critic layer of ten seeds (two critics each), bf16 against fp32."""
     rows, records = [], []
+    sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
     for name, b, inputs in LAYERS:
         times = {}
         for dtype in (torch.float32, torch.bfloat16):
@@ -108,7 +109,9 @@ def bench_layer_precisions(threads: int, device: str) -> list[dict]:
                 torch.randn(shape, generator=g).to(device, dtype)
                 for shape in ((20, b, inputs), (20, inputs, 256), (20, 1, 256))
             )
-            times[dtype] = time_call(lambda x=x, w=w, bias=bias: torch.baddbmm(bias, x, w))
+            times[dtype] = time_call(
+                lambda x=x, w=w, bias=bias: (torch.baddbmm(bias, x, w), sync())
+            )
         ratio = times[torch.bfloat16] / times[torch.float32]
         rows.append(
             [name, b, inputs, times[torch.float32] * 1e3, times[torch.bfloat16] * 1e3, ratio]
