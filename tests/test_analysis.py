@@ -18,6 +18,7 @@ from rliable import metrics
 from torchrl_oscar.analysis import (
     GroupKey,
     Interval,
+    carry_forward_held,
     commit_counts,
     final_scores,
     group_runs,
@@ -68,6 +69,7 @@ def write_run(
     noise: tuple[str, float] = ("none", 0.0),
     train_ratio: float | None = None,
     precision: str = "fp32",
+    held_goal: dict | None = None,
 ) -> Path:
     """A run folder as training writes it: one row per episode, 10 s per episode."""
     metadata = RunMetadata(
@@ -81,6 +83,7 @@ def write_run(
         noise_scale=noise[1],
         train_ratio=train_ratio,
         precision=precision,
+        held_goal=held_goal,
     )
     writer = ResultsWriter(folder, metadata)
     for episode, value in enumerate(returns, start=1):
@@ -262,6 +265,75 @@ def test_summary_row_counts_unsolved_seeds_in_the_median(tmp_path) -> None:
     assert one_solved_of_three.row(90.0, reps=REPS)[4].startswith(
         "1/3 seeds ≥ 90; median episode > 3"
     )
+
+
+def _held_group(root: Path) -> None:
+    """Seed 0 held the goal over episodes 2–3 and stopped (budget 5); seeds 1, 2 ran 5."""
+    held = {"after_episode": 3, "episodes": 2, "bar": 90.0, "budget": 5}
+    write_run(root / "s0", [-30.0, 92.0, 94.0], {2: 91.0}, seed=0, held_goal=held)
+    write_run(root / "s1", [-40.0, -20.0, 10.0, 50.0, 95.0], {2: 0.0, 4: 60.0}, seed=1)
+    write_run(root / "s2", [-35.0, -25.0, -15.0, -5.0, 0.0], {2: 1.0, 4: 2.0}, seed=2)
+
+
+def test_a_seed_that_held_the_goal_is_carried_forward_at_its_held_level(tmp_path) -> None:
+    _held_group(tmp_path)
+    [runs] = group_runs(load_runs([tmp_path])).values()
+    assert [r.stopped_holding_goal for r in runs] == [True, False, False]
+    assert learning_curve(runs).episodes.tolist() == [1, 2, 3]  # uncarried: ends at the stop
+    carried = carry_forward_held(runs)
+    held = carried[0]
+    assert held.carried_after == 3 and [r.carried_after for r in carried[1:]] == [None, None]
+    assert held.column("return").tolist() == [-30.0, 92.0, 94.0, 93.0, 93.0]  # mean of 92, 94
+    assert held.column("eval_return")[3:].tolist() == [91.0, 91.0]  # its last evaluation
+    assert math.isnan(held.column("wall_s")[4]) and len(held.real_rows) == 3
+    curve = learning_curve(carried)
+    np.testing.assert_allclose(
+        curve.mean,
+        np.mean(
+            [held.column("return"), carried[1].column("return"), carried[2].column("return")],
+            axis=0,
+        ),
+    )
+    np.testing.assert_allclose(learning_curve(carried, "eval_return").mean, [92 / 3, 51.0])
+    summary = summarize(held.key, carried, solved_return=90.0)
+    assert summary.final_return == (93.0, 95.0, 0.0)
+    assert summary.seconds_per_episode == 10.0  # the real episodes only
+    cells = summary.row(90.0, reps=REPS)
+    assert cells[3] == "5 (1 held the goal, stopped at 3, carried forward)"
+    assert cells[4] == "2/3 seeds ≥ 90; median episode 5, first 2"
+    assert carry_forward_held(runs, 4)[0].episodes == 4  # a budget given: to that length
+    assert carry_forward_held(carried) == carried  # carrying twice changes nothing
+
+
+def test_oscar_plot_carries_held_seeds_dashed_and_says_so_unless_cut_before_the_stop(
+    tmp_path, capsys
+) -> None:
+    _held_group(tmp_path / "sweep")
+    plot_main([str(tmp_path / "sweep"), "--out", str(tmp_path / "img"), "--reps", str(REPS)])
+    assert "| MountainCar | SAC | 3 | 5 (1 held the goal, stopped at 3, carried forward) |" in (
+        capsys.readouterr().out
+    )
+    plot_main(
+        [
+            str(tmp_path / "sweep"),
+            "--out",
+            str(tmp_path / "img"),
+            "--reps",
+            str(REPS),
+            "--episodes",
+            "2",
+        ]
+    )
+    assert "| MountainCar | SAC | 3 | 2 | " in capsys.readouterr().out  # no stop within 2
+    groups = {k.label: carry_forward_held(v) for k, v in group_runs(load_runs([tmp_path])).items()}
+    train, _ = draw_learning_curves(groups, title="t", solved_return=90.0).axes
+    solid, dashed = _by_gid(train, "SAC: seed 0"), _by_gid(train, "SAC: seed 0 (carried)")
+    assert solid.get_linestyle() == "-" and dashed.get_linestyle() == "--"
+    np.testing.assert_allclose(solid.get_ydata(), [-30.0, 92.0, 94.0])
+    np.testing.assert_allclose(dashed.get_xdata(), [3, 4, 5])  # from the last real episode
+    np.testing.assert_allclose(dashed.get_ydata(), [94.0, 93.0, 93.0])
+    legend = [t.get_text() for t in train.get_legend().get_texts()]
+    assert "SAC, 3 seeds (1 held the goal and stopped; carried forward, dashed)" in legend
 
 
 # --------------------------------------------------------------------------- IQM, CIs, P(X > Y)

@@ -162,6 +162,8 @@ def test_unknown_group_options_name_the_allowed_ones() -> None:
         ("algo.imagined_batch=0", r"algo.imagined_batch=0 is invalid: must be an integer >= 1"),
         ("algo=sac algo.batch_size=-4", r"algo.batch_size=-4 is invalid"),
         ("episodes=0", r"episodes=0 is invalid"),
+        ("stop_when_held=0", r"stop_when_held=0 is invalid: must be an integer >= 1"),
+        ("held_return=abc", r"held_return='abc' is invalid: must be null or a finite number"),
         ("algo.sac.gamma=1.5", r"algo.sac.gamma=1.5 is invalid: must lie in \(0, 1\]"),
         ("env.name=cartpole", r"env.name='cartpole' is invalid: allowed: mountaincar, acrobot"),
         (

@@ -331,6 +331,17 @@ def test_a_resumed_dreamer_run_continues_exactly(tmp_path) -> None:
     assert [{k: v for k, v in row.items() if k != "wall_s"} for row in split] == strip
 
 
+def test_a_dreamer_run_that_holds_the_bar_stops_and_records_it(tmp_path) -> None:
+    overrides = [*TINY_DREAMER, "env=acrobot", "env.max_steps=40", f"run_dir={tmp_path}"]
+    held = ["stop_when_held=1", "held_return=-1e9"]
+    assert run(compose([*overrides, "episodes=3", *held])).stop_reason == "held_goal"
+    meta, rows = read_run(tmp_path)
+    assert len(rows) == 1
+    assert meta.held_goal == {"after_episode": 1, "episodes": 1, "bar": -1e9, "budget": 3}
+    run(compose([*overrides, "episodes=3", *held, "resume=auto"]))  # still held: done
+    assert len(read_run(tmp_path)[1]) == 1
+
+
 def test_a_list_of_seeds_trains_each_into_its_own_folder(tmp_path) -> None:
     overrides = [*TINY_DREAMER, "env=acrobot", "env.max_steps=40", "episodes=1"]
     summaries = run(compose([*overrides, "seed=[0,1]", f"run_dir={tmp_path}"]))

@@ -20,6 +20,7 @@ from training_utils import tiny
 
 import torchrl_oscar.training.dyna as dyna
 from torchrl_oscar import get_task
+from torchrl_oscar.results import read_run
 from torchrl_oscar.training import compose, run
 from torchrl_oscar.training.factories import REAL_KEYS, Components, make_components
 
@@ -336,6 +337,64 @@ def test_a_bar_no_episode_reaches_runs_every_episode(tmp_path) -> None:
     )
     assert len(summary.returns) == 3
     assert [int(r["episode"]) for r in _result_rows(tmp_path)] == [1, 2, 3]
+
+
+# ------------------------------------------------------------------ stop_when_held
+def _first_held(returns: list[float], hold: int, bar: float) -> int | None:
+    """Brute force: the first episode whose last ``hold`` returns all reached ``bar``."""
+    for e in range(hold, len(returns) + 1):
+        if min(returns[e - hold : e]) >= bar:
+            return e
+    return None
+
+
+def test_a_run_that_holds_the_bar_stops_and_records_it_and_one_that_only_reaches_it_goes_on(
+    tmp_path,
+) -> None:
+    """``stop_when_held=2``: with the bar at the free run's lowest return every episode holds
+    it, so the run stops after episode 2 and ``run.json`` says so; at the highest only one
+    episode reaches it, nothing is held and the run uses its whole budget; in between the
+    stop lands where a brute-force look at the free run's returns says."""
+    free = run(compose(_overrides("sac", "mountaincar", tmp_path / "free", "episodes=4")))
+    returns = free.returns
+    for name, bar in [
+        ("lowest", min(returns)),
+        ("highest", max(returns)),
+        ("second", sorted(returns)[1]),
+    ]:
+        run_dir = tmp_path / name
+        overrides = _overrides(
+            "sac", "mountaincar", run_dir, "episodes=4", "stop_when_held=2", f"held_return={bar}"
+        )
+        summary = run(compose(overrides))
+        expected = _first_held(returns, 2, bar)
+        meta, rows = read_run(run_dir)
+        assert [r["return"] for r in rows] == pytest.approx(returns[: expected or 4]), name
+        if expected is None:
+            assert meta.held_goal is None and summary.stop_reason is None, name
+        else:
+            assert summary.stop_reason == "held_goal", name
+            assert meta.held_goal == {
+                "after_episode": expected,
+                "episodes": 2,
+                "bar": pytest.approx(bar),
+                "budget": 4,
+            }, name
+    assert _first_held(returns, 2, min(returns)) == 2  # the lowest bar stops at once
+    assert _first_held(returns, 2, max(returns)) is None  # the highest is reached, not held
+
+
+def test_a_rerun_keeps_a_held_run_stopped_and_one_without_the_rule_continues_it(tmp_path) -> None:
+    overrides = _overrides("sac", "mountaincar", tmp_path, "episodes=3")
+    held = [*overrides, "stop_when_held=1", "held_return=-1e9"]
+    assert run(compose(held)).stop_reason == "held_goal"
+    again = run(compose([*held, "resume=auto"]))  # a sweep rerun: nothing more to do
+    assert again.returns == [] and len(read_run(tmp_path)[1]) == 1
+    run(compose([*overrides, "resume=auto"]))
+    meta, rows = read_run(tmp_path)
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+    assert meta.held_goal is None  # it ran on: no longer a run that stopped early
+    assert [r["after_episode"] for r in meta.resumes] == [1]
 
 
 # ------------------------------------------------------------------ SAC trained

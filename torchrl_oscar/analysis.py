@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +73,7 @@ __all__ = [
     "Interval",
     "Retention",
     "RunResults",
+    "carry_forward_held",
     "commit_counts",
     "final_scores",
     "group_runs",
@@ -158,11 +159,14 @@ class RunResults:
         metadata: the run's :class:`~torchrl_oscar.results.RunMetadata`.
         rows: one dict per real episode (``episode``, ``return``, ``eval_return``, ...; floats,
             NaN for an empty cell).
+        carried_after: the last episode the run really ran, where the rows after it are
+            carried forward (:func:`carry_forward_held`); ``None`` for a run's own rows.
     """
 
     path: Path
     metadata: RunMetadata
     rows: tuple[dict[str, float], ...]
+    carried_after: int | None = None
 
     @property
     def key(self) -> GroupKey:
@@ -198,6 +202,18 @@ class RunResults:
     @property
     def episodes(self) -> int:
         return len(self.rows)
+
+    @property
+    def real_rows(self) -> tuple[dict[str, float], ...]:
+        """The episodes the run ran (its rows less any carried forward)."""
+        return self.rows if self.carried_after is None else self.rows[: self.carried_after]
+
+    @property
+    def stopped_holding_goal(self) -> bool:
+        """The run stopped early, having held the goal (``run.json``'s ``held_goal``), and
+        its rows end there (not cut short by an ``episodes`` budget, nor carried yet)."""
+        held = self.metadata.held_goal
+        return held is not None and len(self.rows) == int(held["after_episode"])
 
     def column(self, name: str) -> np.ndarray:
         return np.array([row[name] for row in self.rows], dtype=float)
@@ -281,6 +297,50 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
             raise ValueError(f"{key.label} on {key.env}: seeds {duplicated} twice: {paths}")
         result[key] = sorted(groups[key], key=lambda r: r.seed)
     return result
+
+
+def carry_forward_held(runs: Sequence[RunResults], episodes: int | None = None) -> list[RunResults]:
+    """The seeds of one group, each run that stopped after holding the goal
+    (``stop_when_held``) extended to ``episodes`` (default: the longest run of the group, or
+    the budget a held run recorded, whichever is larger) with its held level: ``return`` is the
+    mean of the held episodes' training returns, ``eval_return`` its last evaluation; the
+    carried rows have no ``env_steps``, ``length`` or ``wall_s`` and
+    :attr:`RunResults.carried_after` says where they start, so plots and tables mark them.
+
+    A curve over every seed would otherwise end where the first seed stopped.
+
+    Examples:
+        >>> from torchrl_oscar.results import RunMetadata
+        >>> held = {"after_episode": 3, "episodes": 2, "bar": 90.0, "budget": 5}
+        >>> meta = RunMetadata(env="mountaincar", algo="oscar", seed=0, held_goal=held)
+        >>> rows = tuple({"episode": e, "return": r, "eval_return": math.nan, "wall_s": e}
+        ...              for e, r in [(1, -30.0), (2, 92.0), (3, 94.0)])
+        >>> [run] = carry_forward_held([RunResults(Path("."), meta, rows)])
+        >>> [r["return"] for r in run.rows], run.carried_after
+        ([-30.0, 92.0, 94.0, 93.0, 93.0], 3)
+    """
+    held_budgets = [int(r.metadata.held_goal["budget"]) for r in runs if r.stopped_holding_goal]
+    if episodes is None:
+        episodes = max([r.episodes for r in runs] + held_budgets, default=0)
+    carried = []
+    for run in runs:
+        if not run.stopped_holding_goal or run.episodes >= episodes:
+            carried.append(run)
+            continue
+        held = run.metadata.held_goal
+        level = float(np.mean(run.column("return")[-int(held["episodes"]) :]))
+        last_eval = _last_value(run, "eval_return")
+        extra = tuple(
+            {
+                **{column: math.nan for column in run.rows[-1]},
+                "episode": float(e),
+                "return": level,
+                "eval_return": last_eval,
+            }
+            for e in range(run.episodes + 1, episodes + 1)
+        )
+        carried.append(replace(run, rows=run.rows + extra, carried_after=run.episodes))
+    return carried
 
 
 def solved_returns(runs: Iterable[RunResults]) -> dict[str, float | None]:
@@ -524,6 +584,8 @@ class GroupSummary:
     final_return: tuple[float, ...]
     final_eval_return: tuple[float, ...]
     seconds_per_episode: float
+    #: per seed, the episode after which it stopped holding the goal and was carried forward
+    carried_after: tuple[int | None, ...] = ()
 
     @staticmethod
     def _mean_std(values: Sequence[float]) -> str:
@@ -552,6 +614,10 @@ class GroupSummary:
         """Markdown table cells (see :func:`summary_table` for the columns)."""
         span = sorted(set(self.episodes))
         episodes = str(span[0]) if len(span) == 1 else f"{span[0]}–{span[-1]}"
+        stops = sorted(e for e in self.carried_after if e is not None)
+        if stops:
+            at = str(stops[0]) if stops[0] == stops[-1] else f"{stops[0]}–{stops[-1]}"
+            episodes += f" ({len(stops)} held the goal, stopped at {at}, carried forward)"
         if solved_return is None:
             solved = "—"
         else:
@@ -633,7 +699,7 @@ def retention(run: RunResults, reach: float, floor: float) -> Retention:
         raise ValueError(f"floor must be <= reach, got floor={floor} and reach={reach}")
     evaluations = [
         (int(row["episode"]), row["eval_return"])
-        for row in run.rows
+        for row in run.real_rows
         if not math.isnan(row["eval_return"])
     ]
     first = next((i for i, (_, value) in enumerate(evaluations) if value >= reach), None)
@@ -654,12 +720,11 @@ def summarize(
     """Per seed: the first solving episode, the scores (the final training return, the last
     evaluation return); and the mean wall time per episode after the first (episode 1 is a
     random warm-up that trains nothing in the paper's settings), evaluations and checkpoints
-    included. The IQMs are bootstrapped when asked for (:meth:`GroupSummary.iqm`)."""
-    per_episode = [
-        (run.column("wall_s")[-1] - run.column("wall_s")[0]) / (run.episodes - 1)
-        for run in runs
-        if run.episodes > 1
-    ]
+    included. The IQMs are bootstrapped when asked for (:meth:`GroupSummary.iqm`). A run
+    carried forward (:func:`carry_forward_held`) scores its held level, and its wall time is
+    over the episodes it ran."""
+    walls = [[row["wall_s"] for row in run.real_rows] for run in runs]
+    per_episode = [(w[-1] - w[0]) / (len(w) - 1) for w in walls if len(w) > 1]
     return GroupSummary(
         key=key,
         seeds=tuple(r.seed for r in runs),
@@ -668,6 +733,7 @@ def summarize(
         final_return=tuple(final_scores(runs, SCORES["final_return"][0])),
         final_eval_return=tuple(final_scores(runs, SCORES["final_eval_return"][0])),
         seconds_per_episode=float(np.mean(per_episode)) if per_episode else float("nan"),
+        carried_after=tuple(r.carried_after for r in runs),
     )
 
 

@@ -154,7 +154,34 @@ def _finish(fig: Figure, panels, solved_return: float | None) -> Figure:
 
 
 def _seeds(label: str, runs: Sequence[RunResults]) -> str:
-    return f"{label}, {len(runs)} seed{'s' if len(runs) > 1 else ''}"
+    text = f"{label}, {len(runs)} seed{'s' if len(runs) > 1 else ''}"
+    carried = sum(run.carried_after is not None for run in runs)
+    if carried:
+        text += f" ({carried} held the goal and stopped; carried forward, dashed)"
+    return text
+
+
+def _draw_seed(ax, run: RunResults, column: str, *, color: str, gid: str) -> None:
+    """One seed, thin: the episodes it ran solid, those carried forward (held the goal and
+    stopped, :func:`~torchrl_oscar.analysis.carry_forward_held`) dashed, gid ``"<gid>
+    (carried)"``."""
+    marker = "." if column == "eval_return" else None  # sparse: show every point
+    real = len(run.real_rows)
+    parts = [(run.rows[:real], "-", gid)]
+    if real < run.episodes:  # the dashes start at the last real episode
+        parts.append((run.rows[real - 1 :], "--", f"{gid} (carried)"))
+    for rows, style, part_gid in parts:
+        points = [(r["episode"], r[column]) for r in rows if not math.isnan(r[column])]
+        if points:
+            ax.plot(
+                *zip(*points, strict=True),
+                color=color,
+                lw=0.7,
+                ls=style,
+                alpha=0.3,
+                marker=marker,
+                gid=part_gid,
+            )
 
 
 def _draw_centre_and_spread(
@@ -215,16 +242,7 @@ def draw_learning_curves(
                 continue
             color = f"C{i}"
             for run in runs:
-                points = [(r["episode"], r[column]) for r in run.rows if not math.isnan(r[column])]
-                marker = "." if column == "eval_return" else None  # sparse: show every point
-                ax.plot(
-                    *zip(*points, strict=True),
-                    color=color,
-                    lw=0.7,
-                    alpha=0.3,
-                    marker=marker,
-                    gid=f"{label}: seed {run.seed}",
-                )
+                _draw_seed(ax, run, column, color=color, gid=f"{label}: seed {run.seed}")
             _draw_centre_and_spread(
                 ax,
                 column,

@@ -14,6 +14,8 @@ stratified-bootstrap CIs (``<env>_<family><scale>.png`` for noisy runs, e.g.
 Prints the results table (Markdown; mean ± std and IQM [95 % CI] of each score), the
 probability of improvement of OSCAR over each baseline of the same env and noise, and the
 commits that wrote the runs. Each env's solving bar is its runs' ``run.json`` ``solved_return``.
+A seed that stopped after holding the goal (``stop_when_held``) is carried forward at its held
+level to its group's length, dashed, and the table's ``episodes`` cell says how many were.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from torchrl_oscar.analysis import (
     ENV_LABELS,
     GroupKey,
     RunResults,
+    carry_forward_held,
     commit_counts,
     group_runs,
     improvement_table,
@@ -93,7 +96,10 @@ def plot_sweep(
     """Write ``<out_dir>/<env>.png`` and ``<out_dir>/<env>_iqm.png`` for every env below
     ``roots`` and build the tables (``reps`` / ``curve_reps`` bootstrap resamples for the
     tables / the IQM curves, seeded with ``seed``); ``episodes``: use only each run's first
-    ``episodes`` episodes (runs of different lengths compared at one budget).
+    ``episodes`` episodes (runs of different lengths compared at one budget). A seed that
+    stopped after holding the goal (``stop_when_held``) is carried forward to its group's
+    length (or ``episodes``) at its held level, dashed in the plots and counted in the table
+    (:func:`~torchrl_oscar.analysis.carry_forward_held`).
 
     Raises:
         FileNotFoundError: see :func:`~torchrl_oscar.analysis.load_runs`.
@@ -103,7 +109,9 @@ def plot_sweep(
     runs = load_runs(roots)
     if episodes is not None:
         runs = [dataclasses.replace(run, rows=run.rows[:episodes]) for run in runs]
-    groups = group_runs(runs)
+    groups = {
+        key: carry_forward_held(members, episodes) for key, members in group_runs(runs).items()
+    }
     bars = solved_returns(runs)
     by_figure: dict[str, dict[GroupKey, list[RunResults]]] = defaultdict(dict)
     for key, members in groups.items():

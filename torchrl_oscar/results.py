@@ -29,7 +29,8 @@ import json
 import math
 import os
 import subprocess
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ __all__ = [
     "ResultsWriter",
     "RunMetadata",
     "git_commit",
+    "held_goal",
     "read_metadata",
     "read_rows",
     "read_run",
@@ -74,6 +76,12 @@ class RunMetadata:
         precision: what the agent's networks compute in (``precision``: ``"fp32"``, or
             ``"bf16"``); a bf16 run is not a seed of the fp32 experiment. ``"fp32"`` for runs
             written before it was recorded.
+        held_goal: set when the run stopped early because its last ``episodes`` training
+            returns all reached ``bar`` (``stop_when_held``): ``{"after_episode", "episodes",
+            "bar", "budget"}``, ``budget`` being the run's ``episodes`` setting. The analysis
+            carries the run's level forward to its group's length and marks it
+            (:func:`torchrl_oscar.analysis.carry_forward_held`). ``None`` otherwise, and again
+            once a resume continues the run.
     """
 
     env: str
@@ -87,6 +95,7 @@ class RunMetadata:
     noise_scale: float = 0.0
     train_ratio: float | None = None
     precision: str = "fp32"
+    held_goal: dict[str, Any] | None = None
 
     @property
     def commits(self) -> list[str]:
@@ -119,6 +128,19 @@ def write_text_atomically(path: Path | str, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, newline="")
     os.replace(tmp, path)
+
+
+def held_goal(returns: Sequence[float], episodes: int | None, bar: float | None) -> bool:
+    """Whether the last ``episodes`` of ``returns`` all reached ``bar`` (``False`` while there
+    are fewer, or when either is ``None``).
+
+    Examples:
+        >>> held_goal([-30.0, 91.0, 93.0, 95.0], 3, 90.0), held_goal([91.0, 80.0, 95.0], 2, 90.0)
+        (True, False)
+    """
+    if episodes is None or bar is None or len(returns) < episodes:
+        return False
+    return all(r >= bar for r in returns[len(returns) - episodes :])
 
 
 def write_metadata(run_dir: Path | str, metadata: RunMetadata) -> Path:
@@ -197,6 +219,10 @@ class ResultsWriter:
         resume_after: continue a run whose checkpoint holds this many episodes: rows written
             after that checkpoint (the episodes about to be redone) are dropped, and the resume
             is recorded in ``run.json``. ``None`` starts a fresh file.
+
+    Attributes:
+        returns: the training return of every episode in the file, a resumed run's earlier
+            ones included (what :func:`held_goal` looks back over).
     """
 
     def __init__(
@@ -206,8 +232,10 @@ class ResultsWriter:
         self.path = self.run_dir / RESULTS_FILE
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.metadata = metadata
+        self.returns: list[float] = []
         if resume_after is not None and self.path.is_file():
             self._keep_rows_up_to(resume_after)
+            self.returns = [row["return"] for row in read_rows(self.path)]
             self._file = self.path.open("a", newline="")
             self._writer = csv.DictWriter(self._file, fieldnames=RESULT_COLUMNS)
         else:
@@ -238,6 +266,22 @@ class ResultsWriter:
         self._writer.writerow({k: row.get(k, "") for k in RESULT_COLUMNS})
         self._file.flush()
         os.fsync(self._file.fileno())
+        value = row.get("return", "")
+        self.returns.append(float(value) if value != "" else math.nan)
+
+    def record_held_goal(self, episodes: int, bar: float, budget: int) -> None:
+        """Note in ``run.json`` that the run stops now, after its last ``episodes`` training
+        returns all reached ``bar`` (of a ``budget`` of episodes)."""
+        self.metadata = replace(
+            self.metadata,
+            held_goal={
+                "after_episode": len(self.returns),
+                "episodes": int(episodes),
+                "bar": float(bar),
+                "budget": int(budget),
+            },
+        )
+        write_metadata(self.run_dir, self.metadata)
 
     def close(self) -> None:
         self._file.close()

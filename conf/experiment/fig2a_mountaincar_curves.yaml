@@ -14,6 +14,7 @@ run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 resume: auto
 checkpoint_every: 1
 progress: false
+stop_when_held: 10   # a seed that solved and held the goal 10 episodes stops; oscar-plot carries it, dashed
 
 hydra:
   mode: MULTIRUN

@@ -48,6 +48,8 @@ RESUMABLE_CHANGES = (
     "device",
     "logger",
     "stop_at_return",
+    "stop_when_held",
+    "held_return",
     "compile",
 )
 

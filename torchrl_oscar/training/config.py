@@ -175,9 +175,13 @@ def validate(cfg: DictConfig) -> None:
         _check_dreamer(cfg)
     else:
         _check_sac_family(cfg, kind)
-    stop = cfg.stop_at_return
-    if stop is not None and not (isinstance(stop, int | float) and math.isfinite(stop)):
-        _fail("stop_at_return", stop, "must be null or a finite number")
+    for key in ("stop_at_return", "held_return"):
+        bar = cfg.get(key)
+        ok = isinstance(bar, int | float) and not isinstance(bar, bool) and math.isfinite(bar)
+        if bar is not None and not ok:
+            _fail(key, bar, "must be null or a finite number")
+    if cfg.get("stop_when_held") is not None:
+        _positive_int(cfg, "stop_when_held")
 
 
 def _check_sac_family(cfg: DictConfig, kind: str) -> None:

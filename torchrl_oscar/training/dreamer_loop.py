@@ -46,6 +46,7 @@ from torchrl_oscar.training.dyna import (
     evaluate_policy,
     resume_state,
     run_metadata,
+    stop_reason,
 )
 from torchrl_oscar.training.factories import make_real_envs
 from torchrl_oscar.training.loggers import logger_state, make_logger
@@ -181,11 +182,13 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
                 logger.log_metrics(metrics, step=state["env_steps"])
             summary.returns.append(episode_return)
             summary.last_metrics = metrics
-            best = max(episode_return, -np.inf if eval_return is None else eval_return)
-            solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
+            reason = stop_reason(cfg, results, eval_return)
+            summary.stop_reason = reason
+            solved = reason is not None
             stopping = stop.requested
             state["logger"] = logger_state(logger)
             state["finished"] = solved
+            state["stop_reason"] = reason
             last = solved or stopping or state["episode"] == cfg.episodes
             checkpoint.save(state["episode"], force=last)
             bar.set_postfix(ret=f"{episode_return:.1f}", updates=state["updates"])

@@ -42,6 +42,7 @@ from torchrl_oscar.results import (
     ResultsWriter,
     RunMetadata,
     git_commit,
+    held_goal,
     read_metadata,
     write_text_atomically,
 )
@@ -63,7 +64,7 @@ from torchrl_oscar.training.factories import (
 )
 from torchrl_oscar.training.loggers import is_wandb, logger_state, make_logger
 
-__all__ = ["RunSummary", "run"]
+__all__ = ["RunSummary", "run", "stop_reason"]
 
 warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torchrl(\.|$)")
 
@@ -81,6 +82,9 @@ class RunSummary:
     last_metrics: dict[str, float] = field(default_factory=dict)
     #: the signal (``"SIGTERM"``, ``"SIGINT"``) that stopped the run early, if any
     stopped_by: str | None = None
+    #: why the run stopped before its last episode: ``"stop_at_return"`` or ``"held_goal"``
+    #: (``stop_when_held``), ``None`` if it did not
+    stop_reason: str | None = None
 
 
 class PhaseTimer:
@@ -235,8 +239,8 @@ def resume_state(cfg: DictConfig) -> str | None:
     if resume_requested(cfg.resume, run_dir):
         check_same_run(run_dir / "config.yaml", cfg)
         saved_state = RunCheckpoint.saved_run_state(run_dir)
-        solved = saved_state.get("finished") and cfg.stop_at_return is not None
-        if saved_state["episode"] >= cfg.episodes or solved:  # solved: with the bar still on
+        stopped = saved_state.get("finished") and _stop_still_on(cfg, saved_state)
+        if saved_state["episode"] >= cfg.episodes or stopped:
             print(
                 f"{run_dir}: all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
             )
@@ -543,11 +547,41 @@ def _finish_episode(s: _Seed, cfg: DictConfig, timer: PhaseTimer) -> None:
     s.summary.last_metrics = metrics
     if not s.summary.first_losses:
         s.summary.first_losses = {k: v for k, v in metrics.items() if k.startswith("loss/")}
-    best = max(episode_return, -np.inf if eval_return is None else eval_return)
-    solved = cfg.stop_at_return is not None and best >= cfg.stop_at_return
-    s.finished = solved or s.state["episode"] == cfg.episodes
-    s.state["finished"] = solved
+    reason = stop_reason(cfg, s.results, eval_return)
+    s.summary.stop_reason = reason
+    s.finished = reason is not None or s.state["episode"] == cfg.episodes
+    s.state["finished"] = reason is not None
+    s.state["stop_reason"] = reason
     s.state["logger"] = logger_state(s.logger)
+
+
+def stop_reason(cfg: DictConfig, results: ResultsWriter, eval_return: float | None) -> str | None:
+    """Why a seed stops after the episode ``results`` has just recorded, or ``None``:
+
+    * ``"stop_at_return"``: its training or evaluation return reached ``stop_at_return``;
+    * ``"held_goal"``: its last ``stop_when_held`` training returns all reached
+      ``held_return`` (default: the task's solving bar); ``run.json`` records it
+      (:meth:`ResultsWriter.record_held_goal`), so the analysis can carry the run forward and
+      mark it.
+    """
+    best = max(results.returns[-1], -np.inf if eval_return is None else eval_return)
+    if cfg.stop_at_return is not None and best >= cfg.stop_at_return:
+        return "stop_at_return"
+    hold, bar = cfg.get("stop_when_held"), cfg.get("held_return")
+    if bar is None:
+        bar = results.metadata.solved_return
+    if held_goal(results.returns, hold, bar):
+        results.record_held_goal(hold, bar, budget=int(cfg.episodes))
+        return "held_goal"
+    return None
+
+
+def _stop_still_on(cfg: DictConfig, saved_state: dict) -> bool:
+    """Whether the rule that stopped a finished run still holds in ``cfg`` (a rerun without it
+    continues the run); checkpoints from before ``stop_when_held`` were stopped at a return."""
+    if saved_state.get("stop_reason", "stop_at_return") == "held_goal":
+        return cfg.get("stop_when_held") is not None
+    return cfg.stop_at_return is not None
 
 
 def _close_seed(s: _Seed) -> None:
@@ -665,6 +699,7 @@ def run_metadata(
     if resumed_after is not None and (run_dir / METADATA_FILE).is_file():
         metadata = read_metadata(run_dir)
         metadata.resumes.append({"after_episode": resumed_after, "commit": commit})
+        metadata.held_goal = None  # the run goes on; a later stop records itself again
         return metadata
     samples_models = model_kind(cfg) == "ensemble"  # only then is λ part of what the run is
     noise = OmegaConf.select(cfg, "env.noise") or {}
