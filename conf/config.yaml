@@ -20,9 +20,9 @@ resume: null               # a run_dir to continue from its checkpoint; auto: co
 checkpoint_every: 10       # episodes between checkpoints (one is always written at the end)
 progress: true             # tqdm bar over real episodes
 stop_at_return: null       # stop once a real episode (training or evaluation) returns this
-stop_when_held: null       # N: stop a seed once its last N training returns all reached
-                           # held_return (run.json records it; oscar-plot carries it forward)
-held_return: null          # the bar stop_when_held holds; null: the task's solving bar
+stop_when_held: null       # N: stop a seed that has solved the task once its last N training
+                           # returns all reached held_return (run.json records it; oscar-plot
+held_return: null          # carries it forward); null: the task's solving bar
 
 hydra:
   run:

@@ -275,6 +275,18 @@ def _held_group(root: Path) -> None:
     write_run(root / "s2", [-35.0, -25.0, -15.0, -5.0, 0.0], {2: 1.0, 4: 2.0}, seed=2)
 
 
+def test_a_resumed_writer_remembers_the_kept_returns_and_the_best_one(tmp_path) -> None:
+    write_run(tmp_path, [-30.0, 92.0, 10.0], {2: 95.0})
+    meta = read_metadata(tmp_path)
+    writer = ResultsWriter(tmp_path, meta, resume_after=1)  # episodes 2, 3 are to be redone
+    assert writer.returns == [-30.0] and writer.best_return == -30.0
+    writer.write({"episode": 2, "return": 5.0, "eval_return": 40.0})
+    assert writer.returns == [-30.0, 5.0] and writer.best_return == 40.0
+    writer.close()
+    fresh = ResultsWriter(tmp_path / "new", meta)
+    assert fresh.returns == [] and fresh.best_return == -math.inf
+
+
 def test_a_seed_that_held_the_goal_is_carried_forward_at_its_held_level(tmp_path) -> None:
     _held_group(tmp_path)
     [runs] = group_runs(load_runs([tmp_path])).values()

@@ -7,6 +7,7 @@ or captured from a real :func:`torchrl_oscar.training.run`; nothing of ours is m
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import math
 from pathlib import Path
@@ -340,34 +341,39 @@ def test_a_bar_no_episode_reaches_runs_every_episode(tmp_path) -> None:
 
 
 # ------------------------------------------------------------------ stop_when_held
-def _first_held(returns: list[float], hold: int, bar: float) -> int | None:
-    """Brute force: the first episode whose last ``hold`` returns all reached ``bar``."""
+def _first_held(returns: list[float], hold: int, bar: float, solved: float) -> int | None:
+    """Brute force: the first episode by which some return reached ``solved`` and whose last
+    ``hold`` returns all reached ``bar``."""
     for e in range(hold, len(returns) + 1):
-        if min(returns[e - hold : e]) >= bar:
+        if max(returns[:e]) >= solved and min(returns[e - hold : e]) >= bar:
             return e
     return None
 
 
-def test_a_run_that_holds_the_bar_stops_and_records_it_and_one_that_only_reaches_it_goes_on(
-    tmp_path,
+def test_a_solved_run_that_holds_the_bar_stops_and_records_it_others_go_on(
+    tmp_path, monkeypatch
 ) -> None:
-    """``stop_when_held=2``: with the bar at the free run's lowest return every episode holds
-    it, so the run stops after episode 2 and ``run.json`` says so; at the highest only one
-    episode reaches it, nothing is held and the run uses its whole budget; in between the
-    stop lands where a brute-force look at the free run's returns says."""
-    free = run(compose(_overrides("sac", "mountaincar", tmp_path / "free", "episodes=4")))
+    """``stop_when_held=2`` on MountainCar with the solving bar moved into the range of a tiny
+    run's returns: the stop lands where a brute-force look at the free run's returns says
+    (solved first, then two returns at ``held_return``), ``run.json`` says so, and a run that
+    holds the bar without having solved, or reaches it without holding it, goes on."""
+    no_eval = "algo.eval_episodes=0"  # only training returns count
+    free = run(compose(_overrides("sac", "mountaincar", tmp_path / "free", "episodes=4", no_eval)))
     returns = free.returns
-    for name, bar in [
-        ("lowest", min(returns)),
-        ("highest", max(returns)),
-        ("second", sorted(returns)[1]),
-    ]:
+    low, second, high = min(returns), sorted(returns)[1], max(returns)
+    cases = {  # name: (solving bar, held_return)
+        "never_solved": (1e9, low),
+        "solved_last": (high, low),
+        "solved_first": (low, second),
+        "reached_not_held": (low, high),
+    }
+    for name, (solved, bar) in cases.items():
+        task = dataclasses.replace(get_task("mountaincar"), solved_return=solved)
+        monkeypatch.setattr(dyna, "get_task", lambda _name, task=task: task)
         run_dir = tmp_path / name
-        overrides = _overrides(
-            "sac", "mountaincar", run_dir, "episodes=4", "stop_when_held=2", f"held_return={bar}"
-        )
-        summary = run(compose(overrides))
-        expected = _first_held(returns, 2, bar)
+        extra = ("episodes=4", no_eval, "stop_when_held=2", f"held_return={bar}")
+        summary = run(compose(_overrides("sac", "mountaincar", run_dir, *extra)))
+        expected = _first_held(returns, 2, bar, solved)
         meta, rows = read_run(run_dir)
         assert [r["return"] for r in rows] == pytest.approx(returns[: expected or 4]), name
         if expected is None:
@@ -380,12 +386,14 @@ def test_a_run_that_holds_the_bar_stops_and_records_it_and_one_that_only_reaches
                 "bar": pytest.approx(bar),
                 "budget": 4,
             }, name
-    assert _first_held(returns, 2, min(returns)) == 2  # the lowest bar stops at once
-    assert _first_held(returns, 2, max(returns)) is None  # the highest is reached, not held
+    assert _first_held(returns, 2, low, 1e9) is None  # held, never solved: it went on
+    assert _first_held(returns, 2, low, high) == max(2, returns.index(high) + 1)
+    assert _first_held(returns, 2, high, low) is None  # the highest is reached, not held
 
 
 def test_a_rerun_keeps_a_held_run_stopped_and_one_without_the_rule_continues_it(tmp_path) -> None:
-    overrides = _overrides("sac", "mountaincar", tmp_path, "episodes=3")
+    """Acrobot cut at 40 steps: every return is at least -40, above the solving bar -100."""
+    overrides = _overrides("sac", "acrobot", tmp_path, "episodes=3", "env.max_steps=40")
     held = [*overrides, "stop_when_held=1", "held_return=-1e9"]
     assert run(compose(held)).stop_reason == "held_goal"
     again = run(compose([*held, "resume=auto"]))  # a sweep rerun: nothing more to do

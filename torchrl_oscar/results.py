@@ -76,9 +76,10 @@ class RunMetadata:
         precision: what the agent's networks compute in (``precision``: ``"fp32"``, or
             ``"bf16"``); a bf16 run is not a seed of the fp32 experiment. ``"fp32"`` for runs
             written before it was recorded.
-        held_goal: set when the run stopped early because its last ``episodes`` training
-            returns all reached ``bar`` (``stop_when_held``): ``{"after_episode", "episodes",
-            "bar", "budget"}``, ``budget`` being the run's ``episodes`` setting. The analysis
+        held_goal: set when the run stopped early because it had solved the task
+            (``solved_return``) and its last ``episodes`` training returns all reached ``bar``
+            (``stop_when_held``): ``{"after_episode", "episodes", "bar", "budget"}``,
+            ``budget`` being the run's ``episodes`` setting. The analysis
             carries the run's level forward to its group's length and marks it
             (:func:`torchrl_oscar.analysis.carry_forward_held`). ``None`` otherwise, and again
             once a resume continues the run.
@@ -223,6 +224,8 @@ class ResultsWriter:
     Attributes:
         returns: the training return of every episode in the file, a resumed run's earlier
             ones included (what :func:`held_goal` looks back over).
+        best_return: the highest training or evaluation return in the file (``-inf`` before
+            the first row): whether the run has solved its task yet.
     """
 
     def __init__(
@@ -233,9 +236,11 @@ class ResultsWriter:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.metadata = metadata
         self.returns: list[float] = []
+        self.best_return = -math.inf
         if resume_after is not None and self.path.is_file():
             self._keep_rows_up_to(resume_after)
-            self.returns = [row["return"] for row in read_rows(self.path)]
+            for row in read_rows(self.path):
+                self._note(row["return"], row["eval_return"])
             self._file = self.path.open("a", newline="")
             self._writer = csv.DictWriter(self._file, fieldnames=RESULT_COLUMNS)
         else:
@@ -266,12 +271,16 @@ class ResultsWriter:
         self._writer.writerow({k: row.get(k, "") for k in RESULT_COLUMNS})
         self._file.flush()
         os.fsync(self._file.fileno())
-        value = row.get("return", "")
-        self.returns.append(float(value) if value != "" else math.nan)
+        self._note(*(row.get(k, "") for k in ("return", "eval_return")))
+
+    def _note(self, episode_return: float | str, eval_return: float | str) -> None:
+        returns = [math.nan if v == "" else float(v) for v in (episode_return, eval_return)]
+        self.returns.append(returns[0])
+        self.best_return = max([self.best_return] + [r for r in returns if not math.isnan(r)])
 
     def record_held_goal(self, episodes: int, bar: float, budget: int) -> None:
-        """Note in ``run.json`` that the run stops now, after its last ``episodes`` training
-        returns all reached ``bar`` (of a ``budget`` of episodes)."""
+        """Note in ``run.json`` that the run stops now, solved, after its last ``episodes``
+        training returns all reached ``bar`` (of a ``budget`` of episodes)."""
         self.metadata = replace(
             self.metadata,
             held_goal={

@@ -14,7 +14,9 @@ run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 resume: auto
 checkpoint_every: 1
 progress: false
-stop_when_held: 10   # a seed that solved and held the goal 10 episodes stops; oscar-plot carries it, dashed
+stop_when_held: 10   # a seed that solved (>= 90 once) and then reached the flag in 10 episodes in a
+held_return: 50      # row stops (a flag episode returns 100 - action cost, a miss <= 0); oscar-plot
+                     # carries it forward, dashed
 
 hydra:
   mode: MULTIRUN

@@ -559,18 +559,20 @@ def stop_reason(cfg: DictConfig, results: ResultsWriter, eval_return: float | No
     """Why a seed stops after the episode ``results`` has just recorded, or ``None``:
 
     * ``"stop_at_return"``: its training or evaluation return reached ``stop_at_return``;
-    * ``"held_goal"``: its last ``stop_when_held`` training returns all reached
-      ``held_return`` (default: the task's solving bar); ``run.json`` records it
+    * ``"held_goal"``: it has solved the task (a training or evaluation return reached the
+      task's ``solved_return``) and its last ``stop_when_held`` training returns all reached
+      ``held_return`` (default: ``solved_return``); ``run.json`` records it
       (:meth:`ResultsWriter.record_held_goal`), so the analysis can carry the run forward and
-      mark it.
+      mark it. Requiring the solve first keeps "episodes until solved" unbiased: a stopped
+      seed can no longer solve.
     """
     best = max(results.returns[-1], -np.inf if eval_return is None else eval_return)
     if cfg.stop_at_return is not None and best >= cfg.stop_at_return:
         return "stop_at_return"
-    hold, bar = cfg.get("stop_when_held"), cfg.get("held_return")
-    if bar is None:
-        bar = results.metadata.solved_return
-    if held_goal(results.returns, hold, bar):
+    hold, solved = cfg.get("stop_when_held"), results.metadata.solved_return
+    bar = solved if cfg.get("held_return") is None else cfg.held_return
+    has_solved = solved is not None and results.best_return >= solved
+    if has_solved and held_goal(results.returns, hold, bar):
         results.record_held_goal(hold, bar, budget=int(cfg.episodes))
         return "held_goal"
     return None
