@@ -4,6 +4,8 @@
   the bare SAC update, K = 1, same precision;
 - ``per_seed_step_speedup_k10_{fp32,bf16}_vs_k1_fp32``: the full step per seed with K = 10
   seeds batched against one seed in fp32 (MountainCar, b = 512, the paper's networks);
+  ``..._compiled_...``: the same with ``compile=true``, also for K = 1 fp32; the bf16 rows only
+  where the CPU has fast bf16 kernels;
 - ``sac_update_speedup_k1_fp32_vs_torchrl_sacloss``: our K = 1 update against TorchRL's
   ``SACLoss`` + ``SoftUpdate`` + ``torch.optim.Adam`` update on the same batch (the
   implementation before K-seed batching);
@@ -44,6 +46,9 @@ from torchrl_oscar.results import read_run  # noqa: E402
 from torchrl_oscar.training import compose, run  # noqa: E402
 
 STEPS = 20
+# several compiled groups share the stacked networks' compiled ``forward`` here (a training
+# process has one): let each keep its own graphs instead of falling back to eager
+torch._dynamo.config.recompile_limit = 64
 
 
 def _torchrl_update(group, batch):
@@ -128,16 +133,29 @@ def bench_layer_precisions(threads: int, device: str) -> list[dict]:
     return records
 
 
+#: (precision, K, compiled) of the step table
+STEP_CASES = (
+    ("fp32", 1, False),
+    ("fp32", 1, True),
+    ("fp32", 10, False),
+    ("fp32", 10, True),
+    ("bf16", 10, False),
+    ("bf16", 10, True),
+    ("bf16", 1, False),
+)
+
+
 def bench_steps(threads: int, device: str) -> list[dict]:
+    """The imagined step per seed for every case of :data:`STEP_CASES`; the bf16 cases only
+    where bf16 has fast kernels (on an AVX2-only CPU they are emulated: minutes per case, and
+    no one would train so)."""
+    fast_bf16 = device != "cpu" or cpu_has_fast_bf16()
+    cases = [case for case in STEP_CASES if case[0] == "fp32" or fast_bf16]
+    if not fast_bf16:
+        print("bf16 rows skipped: this CPU has no fast bfloat16 kernels")
     groups = {
         (precision, k, compiled): mountaincar_group(k, precision, compiled=compiled, device=device)
-        for precision, k, compiled in (
-            ("fp32", 1, False),
-            ("fp32", 10, False),
-            ("bf16", 10, False),
-            ("bf16", 10, True),
-            ("bf16", 1, False),
-        )
+        for precision, k, compiled in cases
     }
     fns, k_of = {}, {}
     for (precision, k, compiled), group in groups.items():
@@ -164,19 +182,28 @@ def bench_steps(threads: int, device: str) -> list[dict]:
     torchrl = t["K=1 fp32 TorchRL SACLoss update"]
     ratios = {
         "oscar_step_over_sac_update_ratio": t["K=1 fp32 full step"] / t["K=1 fp32 bare update"],
-        "oscar_step_over_sac_update_ratio_bf16": (
-            t["K=1 bf16 full step"] / t["K=1 bf16 bare update"]
+        "per_seed_step_speedup_k1_fp32_compiled_vs_k1_fp32": (
+            base / per_seed["K=1 fp32 compiled full step"]
         ),
         "per_seed_step_speedup_k10_fp32_vs_k1_fp32": base / per_seed["K=10 fp32 full step"],
-        "per_seed_step_speedup_k10_bf16_vs_k1_fp32": base / per_seed["K=10 bf16 full step"],
-        "per_seed_step_speedup_k10_bf16_compiled_vs_k1_fp32": (
-            base / per_seed["K=10 bf16 compiled full step"]
+        "per_seed_step_speedup_k10_fp32_compiled_vs_k1_fp32": (
+            base / per_seed["K=10 fp32 compiled full step"]
         ),
         "sac_update_speedup_k1_fp32_vs_torchrl_sacloss": torchrl / t["K=1 fp32 bare update"],
-        "per_seed_step_speedup_k10_bf16_compiled_vs_torchrl_sacloss_update": (
-            torchrl / per_seed["K=10 bf16 compiled full step"]
-        ),
     }
+    if fast_bf16:
+        ratios |= {
+            "oscar_step_over_sac_update_ratio_bf16": (
+                t["K=1 bf16 full step"] / t["K=1 bf16 bare update"]
+            ),
+            "per_seed_step_speedup_k10_bf16_vs_k1_fp32": base / per_seed["K=10 bf16 full step"],
+            "per_seed_step_speedup_k10_bf16_compiled_vs_k1_fp32": (
+                base / per_seed["K=10 bf16 compiled full step"]
+            ),
+            "per_seed_step_speedup_k10_bf16_compiled_vs_torchrl_sacloss_update": (
+                torchrl / per_seed["K=10 bf16 compiled full step"]
+            ),
+        }
     return [record(name, value, "x", threads) for name, value in ratios.items()]
 
 
@@ -230,7 +257,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     records = bench_layer_precisions(threads, args.device)
     records += bench_steps(threads, args.device)
     if not args.skip_episodes:
-        for precision in ("fp32", "bf16"):
+        fast_bf16 = args.device != "cpu" or cpu_has_fast_bf16()
+        for precision in ("fp32", "bf16") if fast_bf16 else ("fp32",):
             records += bench_episodes(threads, args.episode_steps, precision, args.device)
     if not args.no_save:
         save_records(records)

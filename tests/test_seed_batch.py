@@ -11,9 +11,11 @@ import torch
 from omegaconf import OmegaConf
 from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
+import torchrl_oscar.training.dyna as dyna
 from torchrl_oscar.results import read_run
 from torchrl_oscar.training import ConfigError, compose, run
 from torchrl_oscar.training.checkpointing import latest_checkpoint
+from torchrl_oscar.training.factories import make_seed_group
 
 
 def _rows(run_dir: Path) -> list[dict]:
@@ -80,13 +82,24 @@ def test_a_k_seed_run_resumes_exactly_like_an_uninterrupted_one(algo, tmp_path) 
         assert [x["after_episode"] for x in read_run(split / f"seed{seed}")[0].resumes] == [2]
 
 
-def test_a_seed_that_reaches_stop_at_return_stops_and_the_others_go_on(tmp_path) -> None:
-    """Seeds stop one by one: a solved seed writes no more rows while the rest continue."""
+def test_a_seed_that_reaches_stop_at_return_stops_and_the_others_go_on(
+    tmp_path, monkeypatch
+) -> None:
+    """Seeds stop one by one: a solved seed writes no more rows while the rest continue, in a
+    batch rebuilt without it from the checkpoints (a spy on the real group factory counts the
+    seeds of each batch)."""
+    sizes = []
+
+    def counting(cfgs, task):
+        sizes.append(len(cfgs))
+        return make_seed_group(cfgs, task)
+
     seeds = "seed=[0,1,2,3]"
     no_eval = "algo.eval_episodes=0"  # only training returns count
     free = run(compose(tiny("sac", "mountaincar", tmp_path / "free", seeds, "episodes=3", no_eval)))
     first = sorted(s.returns[0] for s in free)
     threshold = (first[1] + first[2]) / 2  # two seeds' first episodes reach it, two do not
+    monkeypatch.setattr(dyna, "make_seed_group", counting)
     stopped = run(
         compose(
             tiny(
@@ -107,6 +120,10 @@ def test_a_seed_that_reaches_stop_at_return_stops_and_the_others_go_on(tmp_path)
         assert len(s.returns) == 3 or s.returns[-1] >= threshold  # and stopped once solved
     counts = sorted(len(s.returns) for s in stopped)
     assert counts[:2] == [1, 1] and counts[2] > 1  # the others went on past the first two
+    assert sizes[:2] == [4, 2] and sizes == sorted(sizes, reverse=True)  # the batch shrank
+    for s in stopped:  # the seeds that went on continued from their episode-1 checkpoints
+        resumed = [r["after_episode"] for r in read_run(s.run_dir)[0].resumes]
+        assert resumed[:1] == ([1] if len(s.returns) > 1 else []), s.run_dir
 
 
 @pytest.mark.parametrize(

@@ -144,17 +144,46 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     with open_dict(cfg):
         cfg.run_dir = str(cfg.run_dir)  # resolve ${now} once for every seed
     cfgs = seed_configs(cfg)
-    resumes = [resume_state(one) for one in cfgs]
-    if all(r == "done" for r in resumes):
-        summaries = [RunSummary(run_dir=Path(str(one.run_dir))) for one in cfgs]
-        return summaries if not isinstance(cfg.seed, int) else summaries[0]
+    summaries = [RunSummary(run_dir=Path(str(one.run_dir))) for one in cfgs]
     torch.set_num_threads(int(cfg.threads))
     task = get_task(cfg.env.name)
+    with StopOnSignal() as stop:
+        while True:
+            resumes = [resume_state(one) for one in cfgs]
+            going = [i for i, resume in enumerate(resumes) if resume != "done"]
+            regroup = bool(going) and _train_seeds(
+                cfg,
+                task,
+                [cfgs[i] for i in going],
+                [resumes[i] for i in going],
+                [summaries[i] for i in going],
+                stop,
+            )
+            if not regroup:
+                break
+            for i in going:  # the next round continues every seed from its checkpoint
+                with open_dict(cfgs[i]):
+                    cfgs[i].resume = str(cfgs[i].run_dir)
+    return summaries if not isinstance(cfg.seed, int) else summaries[0]
+
+
+def _train_seeds(
+    cfg: DictConfig,
+    task: Task,
+    cfgs: list[DictConfig],
+    resumes: list[str | None],
+    summaries: list[RunSummary],
+    stop: StopOnSignal,
+) -> bool:
+    """Train these seeds (none of them done) side by side until each has finished, a signal
+    came, or some seed stopped early while others go on: then ``True``, every seed
+    checkpointed, so that :func:`run` rebuilds the batch without the stopped ones (a smaller
+    stack costs less per update; a finished seed would otherwise ride along, masked)."""
     group = make_seed_group(cfgs, task)  # seeds torch's RNG per seed as it builds them
     np.random.seed(cfgs[0].seed)
     seeds = [
-        _start_seed(one, c, task, resume)
-        for one, c, resume in zip(cfgs, group.seeds, resumes, strict=True)
+        _start_seed(one, c, resume, summary)
+        for one, c, resume, summary in zip(cfgs, group.seeds, resumes, summaries, strict=True)
     ]
     algo = cfg.algo
     model_based = model_kind(cfg) != "none"
@@ -170,66 +199,69 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
         disable=not cfg.progress,
         desc=f"{task.name}/{algo.name}" + (f" ×{len(seeds)} seeds" if len(seeds) > 1 else ""),
     )
-    with StopOnSignal() as stop:
-        for _ in bar:
-            active = [s for s in seeds if not s.finished]
-            if not active:
-                break
-            timers = {id(s): PhaseTimer() for s in active}
+    regroup = False
+    for _ in bar:
+        active = [s for s in seeds if not s.finished]
+        if not active:
+            break
+        timers = {id(s): PhaseTimer() for s in active}
+        for s in active:
+            s.episode = s.state["episode"]
+        # 1. one real episode per seed (SAC also learns here, once per real step)
+        _collect_episodes(active, seeds, group, cfg, timers)
+        if model_based:
+            # 2. the model on held-out data, the ball (Algorithm 2, lines 3–7 and 12–13)
+            first_fits = {}
             for s in active:
-                s.episode = s.state["episode"]
-            # 1. one real episode per seed (SAC also learns here, once per real step)
-            _collect_episodes(active, seeds, group, cfg, timers)
-            if model_based:
-                # 2. the model on held-out data, the ball (Algorithm 2, lines 3–7 and 12–13)
-                first_fits = {}
-                for s in active:
-                    with timers[id(s)]("model"):
-                        first_fits[id(s)] = _update_model(s, cfg)
-                # 3. imagination with SAC updates, all seeds in one batch (lines 17–31)
-                n_steps = {
-                    id(s): _n_imagined(cfg, s.episode_data.shape[0]) if s.c.sindy.is_fitted else 0
-                    for s in active
-                }
-                started = time.perf_counter()
-                imagined = _imagine(group, seeds, cfg, [n_steps.get(id(s), 0) for s in seeds])
-                shared = time.perf_counter() - started
-                for s in active:
-                    if n_steps[id(s)]:
-                        timers[id(s)].seconds["imagine"] += shared
-                        s.metrics.update(imagined[s.c.slot])
-                # 4. refit on all real data (line 32)
-                for s in active:
-                    refit = n_steps[id(s)] and not first_fits[id(s)] and not _model_frozen(s, cfg)
-                    if s.c.sindy.is_fitted and refit:
-                        with timers[id(s)]("refit"):
-                            _fit_on_all_real_data(s.c)
-                            _write_equations(s, s.episode)
-                    if s.c.sindy.is_fitted:
-                        s.metrics.update(_model_metrics(s.c))
-            updates = learner.updates
-            for s, losses in zip(seeds, learner.pop_metrics(), strict=True):
-                if not s.finished:
-                    s.metrics.update(losses)
-                    s.metrics["loss/updates"] = float(updates[s.c.slot])  # SAC updates so far
-            # 5. evaluation, logging, results; then the checkpoints, one stop decision for all
+                with timers[id(s)]("model"):
+                    first_fits[id(s)] = _update_model(s, cfg)
+            # 3. imagination with SAC updates, all seeds in one batch (lines 17–31)
+            n_steps = {
+                id(s): _n_imagined(cfg, s.episode_data.shape[0]) if s.c.sindy.is_fitted else 0
+                for s in active
+            }
+            started = time.perf_counter()
+            imagined = _imagine(group, seeds, cfg, [n_steps.get(id(s), 0) for s in seeds])
+            shared = time.perf_counter() - started
             for s in active:
-                _finish_episode(s, cfg, timers[id(s)])
-            stopping = stop.requested  # read once: a later signal is seen after the next round
+                if n_steps[id(s)]:
+                    timers[id(s)].seconds["imagine"] += shared
+                    s.metrics.update(imagined[s.c.slot])
+            # 4. refit on all real data (line 32)
             for s in active:
-                with timers[id(s)]("checkpoint"):
-                    s.checkpoint.save(s.state["episode"], force=s.finished or stopping)
-            returns = [s.summary.returns[-1] for s in active]
-            bar.set_postfix(ret=f"{np.mean(returns):.1f}", steps=active[0].state["env_steps"])
-            if stopping:
-                for s in seeds:
-                    s.summary.stopped_by = stop.signal_name
-                break
+                refit = n_steps[id(s)] and not first_fits[id(s)] and not _model_frozen(s, cfg)
+                if s.c.sindy.is_fitted and refit:
+                    with timers[id(s)]("refit"):
+                        _fit_on_all_real_data(s.c)
+                        _write_equations(s, s.episode)
+                if s.c.sindy.is_fitted:
+                    s.metrics.update(_model_metrics(s.c))
+        updates = learner.updates
+        for s, losses in zip(seeds, learner.pop_metrics(), strict=True):
+            if not s.finished:
+                s.metrics.update(losses)
+                s.metrics["loss/updates"] = float(updates[s.c.slot])  # SAC updates so far
+        # 5. evaluation, logging, results; then the checkpoints, one stop decision for all
+        for s in active:
+            _finish_episode(s, cfg, timers[id(s)])
+        stopping = stop.requested  # read once: a later signal is seen after the next round
+        stopped_early = any(s.finished and s.state["episode"] < cfg.episodes for s in active)
+        regroup = stopped_early and not stopping and any(not s.finished for s in seeds)
+        for s in active:
+            with timers[id(s)]("checkpoint"):
+                s.checkpoint.save(s.state["episode"], force=s.finished or stopping or regroup)
+        returns = [s.summary.returns[-1] for s in active]
+        bar.set_postfix(ret=f"{np.mean(returns):.1f}", steps=active[0].state["env_steps"])
+        if stopping:
+            for s in seeds:
+                s.summary.stopped_by = stop.signal_name
+            break
+        if regroup:
+            break
     bar.close()
     for s in seeds:
         _close_seed(s)
-    summaries = [s.summary for s in seeds]
-    return summaries if not isinstance(cfg.seed, int) else summaries[0]
+    return regroup
 
 
 # ----------------------------------------------------------------------------- phases
@@ -241,9 +273,11 @@ def resume_state(cfg: DictConfig) -> str | None:
         saved_state = RunCheckpoint.saved_run_state(run_dir)
         stopped = saved_state.get("finished") and _stop_still_on(cfg, saved_state)
         if saved_state["episode"] >= cfg.episodes or stopped:
-            print(
-                f"{run_dir}: all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
-            )
+            done = f"all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
+            if stopped and saved_state["episode"] < cfg.episodes:
+                reason = saved_state.get("stop_reason") or "stop_at_return"
+                done = f"stopped after episode {saved_state['episode']} ({reason})"
+            print(f"{run_dir}: {done}")
             return "done"
         return "resume"
     if latest_checkpoint(run_dir) is not None:
@@ -254,7 +288,7 @@ def resume_state(cfg: DictConfig) -> str | None:
     return None
 
 
-def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) -> _Seed:
+def _start_seed(cfg: DictConfig, c: Components, resume: str | None, summary: RunSummary) -> _Seed:
     """Restore (on resume) and open one seed's files, logger and collectors."""
     run_dir = Path(str(cfg.run_dir))
     state: dict = {
@@ -270,11 +304,8 @@ def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) 
         run_dir=run_dir,
         state=state,
         checkpoint=RunCheckpoint(run_dir, c, state, every=cfg.checkpoint_every),
-        summary=RunSummary(run_dir=run_dir),
+        summary=summary,
     )
-    if resume == "done":
-        seed.finished = True
-        return seed
     resumed_after = None
     if resume:
         # tensors load onto the devices they were saved from and are copied into the live
@@ -285,7 +316,7 @@ def _start_seed(cfg: DictConfig, c: Components, task: Task, resume: str | None) 
     OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
     seed.results = ResultsWriter(
         run_dir,
-        run_metadata(cfg, task, run_dir, resumed_after=resumed_after),
+        run_metadata(cfg, c.task, run_dir, resumed_after=resumed_after),
         resume_after=resumed_after,
     )
     _keep_equations_up_to(run_dir, resumed_after)
