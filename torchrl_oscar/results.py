@@ -41,7 +41,7 @@ __all__ = [
     "ResultsWriter",
     "RunMetadata",
     "git_commit",
-    "held_goal",
+    "held_for",
     "read_metadata",
     "read_rows",
     "read_run",
@@ -131,12 +131,12 @@ def write_text_atomically(path: Path | str, text: str) -> None:
     os.replace(tmp, path)
 
 
-def held_goal(returns: Sequence[float], episodes: int | None, bar: float | None) -> bool:
+def held_for(returns: Sequence[float], episodes: int | None, bar: float | None) -> bool:
     """Whether the last ``episodes`` of ``returns`` all reached ``bar`` (``False`` while there
     are fewer, or when either is ``None``).
 
     Examples:
-        >>> held_goal([-30.0, 91.0, 93.0, 95.0], 3, 90.0), held_goal([91.0, 80.0, 95.0], 2, 90.0)
+        >>> held_for([-30.0, 91.0, 93.0, 95.0], 3, 90.0), held_for([91.0, 80.0, 95.0], 2, 90.0)
         (True, False)
     """
     if episodes is None or bar is None or len(returns) < episodes:
@@ -223,7 +223,7 @@ class ResultsWriter:
 
     Attributes:
         returns: the training return of every episode in the file, a resumed run's earlier
-            ones included (what :func:`held_goal` looks back over).
+            ones included (what :func:`held_for` looks back over).
         best_return: the highest training or evaluation return in the file (``-inf`` before
             the first row): whether the run has solved its task yet.
     """

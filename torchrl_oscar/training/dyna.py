@@ -42,7 +42,7 @@ from torchrl_oscar.results import (
     ResultsWriter,
     RunMetadata,
     git_commit,
-    held_goal,
+    held_for,
     read_metadata,
     write_text_atomically,
 )
@@ -603,7 +603,7 @@ def stop_reason(cfg: DictConfig, results: ResultsWriter, eval_return: float | No
     hold, solved = cfg.get("stop_when_held"), results.metadata.solved_return
     bar = solved if cfg.get("held_return") is None else cfg.held_return
     has_solved = solved is not None and results.best_return >= solved
-    if has_solved and held_goal(results.returns, hold, bar):
+    if has_solved and held_for(results.returns, hold, bar):
         results.record_held_goal(hold, bar, budget=int(cfg.episodes))
         return "held_goal"
     return None
