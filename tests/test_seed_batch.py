@@ -126,6 +126,23 @@ def test_a_seed_that_reaches_stop_at_return_stops_and_the_others_go_on(
         assert resumed[:1] == ([1] if len(s.returns) > 1 else []), s.run_dir
 
 
+def test_a_compiled_batch_stays_compiled_when_it_regroups(tmp_path, monkeypatch) -> None:
+    """``compile=true``: the batch rebuilt after a seed stopped compiles its own graphs. The
+    stopped batch's graphs would fill dynamo's recompile limit (8 per function), and the new
+    one would fall back to eager without a word; here hitting the limit is an error."""
+    seeds, no_eval = "seed=[0,1]", "algo.eval_episodes=0"
+    free = run(compose(tiny("oscar", "mountaincar", tmp_path / "free", seeds, no_eval)))
+    threshold = sum(s.returns[0] for s in free) / 2  # one seed's random warm-up reaches it
+    torch._dynamo.reset()  # graphs of earlier tests count too
+    monkeypatch.setattr(torch._dynamo.config, "fail_on_recompile_limit_hit", True)
+    stop = f"stop_at_return={threshold}"
+    compiled = run(
+        compose(tiny("oscar", "mountaincar", tmp_path / "c", seeds, no_eval, stop, "compile=true"))
+    )
+    assert sorted(len(s.returns) for s in compiled) == [1, 2]  # it regrouped, and trained on
+    assert [s.returns[0] for s in compiled] == [s.returns[0] for s in free]
+
+
 @pytest.mark.parametrize(
     ("override", "message"),
     [

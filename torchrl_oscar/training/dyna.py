@@ -179,6 +179,11 @@ def _train_seeds(
     came, or some seed stopped early while others go on: then ``True``, every seed
     checkpointed, so that :func:`run` rebuilds the batch without the stopped ones (a smaller
     stack costs less per update; a finished seed would otherwise ride along, masked)."""
+    if cfg.compile:
+        # each batch compiles its own graphs: an earlier batch's (before a regroup, or an
+        # earlier job of a sequential sweep) would count against dynamo's recompile limit, 8
+        # per function, past which the stacked networks silently run eager
+        torch._dynamo.reset()
     group = make_seed_group(cfgs, task)  # seeds torch's RNG per seed as it builds them
     np.random.seed(cfgs[0].seed)
     seeds = [
