@@ -51,6 +51,12 @@ STEPS = 20
 torch._dynamo.config.recompile_limit = 64
 
 
+def _fast_bf16(device: str) -> bool:
+    """Whether bf16 has fast kernels on ``device`` (any GPU; a CPU only with AMX or AVX-512
+    bf16: on AVX2 it is emulated, minutes per case)."""
+    return device != "cpu" or cpu_has_fast_bf16()
+
+
 def _torchrl_update(group, batch):
     """TorchRL's own single-seed SAC update (``SACLoss`` + ``SoftUpdate`` + Adam) on seed 0."""
     c = group.seeds[0]
@@ -122,7 +128,7 @@ def bench_layer_precisions(threads: int, device: str) -> list[dict]:
             [name, b, inputs, times[torch.float32] * 1e3, times[torch.bfloat16] * 1e3, ratio]
         )
         records.append(record(f"bf16_over_fp32_layer_time_{name}", ratio, "x", threads))
-    fast = device != "cpu" or cpu_has_fast_bf16()
+    fast = _fast_bf16(device)
     capability = torch.backends.cpu.get_cpu_capability() if device == "cpu" else device
     print_table(
         f"One stacked critic layer, 20 members, {threads} thread, {capability}, "
@@ -149,7 +155,7 @@ def bench_steps(threads: int, device: str) -> list[dict]:
     """The imagined step per seed for every case of :data:`STEP_CASES`; the bf16 cases only
     where bf16 has fast kernels (on an AVX2-only CPU they are emulated: minutes per case, and
     no one would train so)."""
-    fast_bf16 = device != "cpu" or cpu_has_fast_bf16()
+    fast_bf16 = _fast_bf16(device)
     cases = [case for case in STEP_CASES if case[0] == "fp32" or fast_bf16]
     if not fast_bf16:
         print("bf16 rows skipped: this CPU has no fast bfloat16 kernels")
@@ -257,8 +263,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     records = bench_layer_precisions(threads, args.device)
     records += bench_steps(threads, args.device)
     if not args.skip_episodes:
-        fast_bf16 = args.device != "cpu" or cpu_has_fast_bf16()
-        for precision in ("fp32", "bf16") if fast_bf16 else ("fp32",):
+        for precision in ("fp32", "bf16") if _fast_bf16(args.device) else ("fp32",):
             records += bench_episodes(threads, args.episode_steps, precision, args.device)
     if not args.no_save:
         save_records(records)
