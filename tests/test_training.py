@@ -19,16 +19,21 @@ import pandas as pd
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.checkpoint import Checkpoint
 from torchrl.envs import ExplorationType, set_exploration_type
 from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
 from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training import ConfigError, compose, run
-from torchrl_oscar.training.checkpointing import CHECKPOINT_DIR, latest_checkpoint
+from torchrl_oscar.training.checkpointing import (
+    CHECKPOINT_DIR,
+    ReplayBufferRows,
+    latest_checkpoint,
+)
 from torchrl_oscar.training.config import validate
 from torchrl_oscar.training.dyna import NEAR_GOAL, _imagine, _imagined_step_means, _RealRows
-from torchrl_oscar.training.factories import REAL_KEYS, make_seed_group
+from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make_seed_group
 
 
 @pytest.mark.parametrize(
@@ -246,6 +251,95 @@ def test_a_fresh_run_refuses_a_folder_holding_a_checkpoint(tmp_path) -> None:
     run(compose(tiny("sac", "mountaincar", tmp_path)))
     with pytest.raises(ConfigError, match="already holds a run's checkpoint"):
         run(compose(tiny("sac", "mountaincar", tmp_path)))
+
+
+def _folder_bytes(folder: Path) -> int:
+    return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+
+
+def test_a_checkpoint_holds_the_real_buffers_filled_rows_not_its_capacity(tmp_path) -> None:
+    run(compose(tiny("sindy_sac", "mountaincar", tmp_path)))  # 10^6-row buffers, as in the paper
+    path = latest_checkpoint(tmp_path)
+    manifest = Checkpoint.manifest(path)["components"]
+    assert {"real_buffer_rows", "imagined_buffer_rows"} <= set(manifest)
+    assert not {"real_buffer", "imagined_buffer"} & set(manifest)  # TorchRL's whole dump
+    state = Checkpoint.read_component(path, "real_buffer_rows")
+    _, rows = read_run(tmp_path)
+    assert state["length"] == rows[-1]["env_steps"]  # every real step, nothing more
+    for name in ("real_buffer_rows", "imagined_buffer_rows"):
+        state = Checkpoint.read_component(path, name)
+        row_bytes = TensorDict(state["rows"], batch_size=[state["length"]]).bytes()
+        folder = path / manifest[name]["path"]
+        assert _folder_bytes(folder) <= row_bytes + 64 * 1024, name  # the rows and metadata
+
+
+def test_replay_buffer_rows_restore_a_wrapped_buffer_that_samples_like_the_saved_one(
+    tmp_path,
+) -> None:
+    saved, restored = make_replay_buffer(5, batch_size=4), make_replay_buffer(5, batch_size=4)
+    data = TensorDict({"observation": torch.arange(14.0).reshape(7, 2)}, batch_size=[7])
+    saved.extend(data)  # 7 rows into 5: the writer has wrapped round to index 2
+    Checkpoint(buffer=ReplayBufferRows(saved)).save(tmp_path / "checkpoint")
+    Checkpoint(buffer=ReplayBufferRows(restored)).load(tmp_path / "checkpoint")
+    assert len(restored) == len(saved) == 5
+    assert torch.equal(restored.storage[:5]["observation"], saved.storage[:5]["observation"])
+    cursor = {"_cursor": 2, "_write_count": 7}
+    assert restored.writer.state_dict() == saved.writer.state_dict() == cursor
+    more = TensorDict({"observation": -torch.ones(1, 2)}, batch_size=[1])
+    saved.extend(more)
+    restored.extend(more)  # lands where the saved buffer's next row did
+    torch.manual_seed(0)
+    a = saved.sample()
+    torch.manual_seed(0)
+    assert torch.equal(restored.sample()["observation"], a["observation"])
+
+
+def test_replay_buffer_rows_refuse_a_buffer_they_cannot_restore_exactly() -> None:
+    from torchrl.data import ListStorage, ReplayBuffer
+    from torchrl.envs.transforms import RewardScaling
+
+    with pytest.raises(TypeError, match="TensorStorage, got ListStorage"):
+        ReplayBufferRows(ReplayBuffer(storage=ListStorage(4)))
+    with pytest.raises(TypeError, match="transforms"):
+        ReplayBufferRows(make_replay_buffer(4).append_transform(RewardScaling(0.0, 2.0)))
+
+
+def _as_checkpoint_before_buffer_rows(path: Path, capacities: dict[str, int]) -> None:
+    """Rewrite each ``<name>_rows`` component of a checkpoint as what checkpoints held before
+    them: TorchRL's whole-buffer dump (its ``dump`` / ``load`` adapter) under the bare name."""
+    manifest_file = path / "manifest.json"
+    manifest = json.loads(manifest_file.read_text())
+    for name in [n for n in manifest["components"] if n.endswith("_rows")]:
+        bare = name.removesuffix("_rows")
+        buffer = make_replay_buffer(capacities[bare])
+        Checkpoint(**{name: ReplayBufferRows(buffer)}).load(path, components={name})
+        shutil.rmtree(path / manifest["components"].pop(name)["path"])
+        dump = path.parent / f"dump-{bare}"
+        Checkpoint(**{bare: buffer}).save(dump)
+        record = Checkpoint.manifest(dump)["components"][bare]
+        assert record["adapter"] == "torchrl.dump_load"
+        shutil.move(dump / record["path"], path / "components" / f"old-{bare}")
+        manifest["components"][bare] = {**record, "path": f"components/old-{bare}"}
+    manifest_file.write_text(json.dumps(manifest))
+
+
+@pytest.mark.parametrize("algo", ["oscar", "sindy_sac"])
+def test_a_checkpoint_from_before_buffer_rows_resumes_exactly(algo, tmp_path) -> None:
+    small = "algo.real_buffer_size=2000"  # a whole dump of 10^6 rows would be 35 MB
+    extra = [small, "algo.imagined_buffer_size=3000"] if algo == "sindy_sac" else [small]
+    straight = run(compose(tiny(algo, "mountaincar", tmp_path / "straight", "episodes=3", *extra)))
+    split = tmp_path / "split"
+    run(compose(tiny(algo, "mountaincar", split, "episodes=2", *extra)))
+    capacities = {"real_buffer": 2000, "imagined_buffer": 3000}
+    _as_checkpoint_before_buffer_rows(latest_checkpoint(split), capacities)
+    components = Checkpoint.manifest(latest_checkpoint(split))["components"]
+    assert "real_buffer" in components and "real_buffer_rows" not in components
+    resumed = run(compose(tiny(algo, "mountaincar", split, "episodes=3", "resume=auto", *extra)))
+    assert resumed.returns == straight.returns[2:]
+    assert resumed.last_metrics["loss/qvalue"] == straight.last_metrics["loss/qvalue"]
+    # and it saved the new way
+    components = Checkpoint.manifest(latest_checkpoint(split))["components"]
+    assert "real_buffer_rows" in components and "real_buffer" not in components
 
 
 def test_resume_refuses_other_settings(tmp_path) -> None:

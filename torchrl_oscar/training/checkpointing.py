@@ -2,8 +2,8 @@
 
 The machinery is TorchRL's (:mod:`torchrl.checkpoint`): a :class:`~torchrl.checkpoint.Checkpoint`
 of the run's components (SAC learner with its optimisers, SINDy, the ball, the sampler's
-generator, the real envs' transition-noise generators, the replay buffers, the counters,
-:class:`~torchrl.checkpoint.GlobalRNGState`),
+generator, the real envs' transition-noise generators, the replay buffers' filled rows
+(:class:`ReplayBufferRows`), the counters, :class:`~torchrl.checkpoint.GlobalRNGState`),
 saved by a :class:`~torchrl.checkpoint.RunCheckpointer` into ``<run_dir>/checkpoints/``. Each
 save is staged in a hidden folder and published with one rename, and the previous checkpoint is
 kept, so a kill at any moment leaves a whole checkpoint to resume from. On top of it, this module
@@ -21,13 +21,18 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState, RunCheckpointer
+from torchrl.data import ReplayBuffer
+from torchrl.data.replay_buffers.storages import TensorStorage
+from torchrl.data.replay_buffers.writers import RoundRobinWriter
 
 from torchrl_oscar.training.config import ConfigError, flatten_config
 
 __all__ = [
     "CHECKPOINT_DIR",
     "RESUMABLE_CHANGES",
+    "ReplayBufferRows",
     "RunCheckpoint",
     "check_same_run",
     "latest_checkpoint",
@@ -65,6 +70,51 @@ class _GeneratorState:
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.generator.set_state(state["state"].cpu())
+
+
+class ReplayBufferRows:
+    """A replay buffer as a checkpoint component that holds only its filled rows.
+
+    TorchRL's own buffer dump writes the whole preallocated storage: 10^6 rows, 35 MB for one
+    MountainCar seed's real buffer however little has been collected (half of a 71 MB
+    checkpoint), too big to keep anywhere but the machine that ran it. This state is the
+    buffer's ``len(storage)`` rows in storage order with its writer's and sampler's states
+    (cursor, write count), so a restored buffer holds the same rows at the same indices and
+    samples exactly as the saved one did.
+
+    Raises:
+        TypeError: a buffer this cannot restore exactly (not a tensor storage with a
+            round-robin writer, or with transforms, whose state it does not hold).
+    """
+
+    def __init__(self, buffer: ReplayBuffer) -> None:
+        if not isinstance(buffer.storage, TensorStorage):
+            raise TypeError(
+                f"ReplayBufferRows needs a TensorStorage, got {type(buffer.storage).__name__}"
+            )
+        if not isinstance(buffer.writer, RoundRobinWriter):
+            raise TypeError(
+                f"ReplayBufferRows needs a RoundRobinWriter, got {type(buffer.writer).__name__}"
+            )
+        if len(buffer.transform):
+            raise TypeError("ReplayBufferRows does not save a buffer's transforms; it has some")
+        self.buffer = buffer
+
+    def state_dict(self) -> dict[str, Any]:
+        storage = self.buffer.storage
+        return {
+            "length": len(storage),
+            "rows": storage[: len(storage)].to_dict(),
+            "writer": self.buffer.writer.state_dict(),
+            "sampler": self.buffer.sampler.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        rows = TensorDict(state["rows"], batch_size=[state["length"]])
+        self.buffer.empty()
+        self.buffer.extend(rows)  # into an empty buffer: storage indices 0 .. n - 1, in order
+        self.buffer.writer.load_state_dict(state["writer"])
+        self.buffer.sampler.load_state_dict(state["sampler"])
 
 
 def _remove_unfinished_saves(directory: Path) -> None:
@@ -139,12 +189,16 @@ class RunCheckpoint:
         every: int,
         keep_last: int,
     ) -> None:
+        buffers = {name: buffer for name, buffer in buffers.items() if buffer is not None}
         self._buffers = buffers
         parts = {**parts, "run_state": run_state}
         for name, env in zip(("env_noise", "eval_env_noise"), envs, strict=False):
             if getattr(env, "transition_noise", None) is not None:
                 parts[name] = env.transition_noise
-        parts.update({k: v for k, v in buffers.items() if v is not None})
+        # saved as their filled rows under "<name>_rows"; under the bare name (TorchRL's whole
+        # dump, what checkpoints before ReplayBufferRows hold) they are restored, never saved
+        parts.update({f"{name}_rows": ReplayBufferRows(b) for name, b in buffers.items()})
+        parts.update(buffers)
         self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)
         self._run_state = run_state
         self.run_dir = Path(run_dir)
@@ -155,7 +209,9 @@ class RunCheckpoint:
             directory=self.run_dir / CHECKPOINT_DIR,
             interval=int(every),
             keep_last=keep_last,
-            optional=tuple(buffers),  # an empty buffer is not saved
+            # an empty buffer is not saved; an old checkpoint holds the bare names
+            optional=(*buffers, *(f"{name}_rows" for name in buffers)),
+            exclude=tuple(buffers),
             resume_path=latest,
         )
         self.resumed = False
@@ -177,9 +233,9 @@ class RunCheckpoint:
         """Save after ``episode`` when the period has passed (or ``force``, at the end)."""
         if self._sindy is not None:
             self._run_state["sindy_input_names"] = self._sindy.input_names
-        self._runner.exclude = frozenset(
-            name for name, buffer in self._buffers.items() if buffer is not None and not len(buffer)
-        )
+        self._runner.exclude = frozenset(self._buffers) | {
+            f"{name}_rows" for name, buffer in self._buffers.items() if not len(buffer)
+        }
         return self._runner.save(episode, force=force)
 
     @staticmethod
