@@ -498,7 +498,7 @@ def test_oscar_can_replay_imagined_transitions_with_their_models(tmp_path) -> No
     summary = run(compose(overrides))
     assert math.isfinite(summary.last_metrics["loss/qvalue"])
     manifest = json.loads((latest_checkpoint(tmp_path) / "manifest.json").read_text())
-    assert "imagined_buffer" in manifest["components"]  # it is checkpointed, so resumable
+    assert "imagined_buffer_rows" in manifest["components"]  # it is checkpointed, so resumable
     group = make_seed_group([compose(overrides)], get_task("acrobot"))
     c = group.seeds[0]
     assert c.imagined_buffer is not None
