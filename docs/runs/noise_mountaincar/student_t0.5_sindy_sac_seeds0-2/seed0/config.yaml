@@ -4,11 +4,13 @@ device: cpu
 threads: 1
 precision: fp32
 compile: false
-run_dir: multirun/noise_mountaincar/student_t0.5_sindy_sac_seeds0-2/seed0
+run_dir: /work/runs17/noise_mountaincar/student_t0.5_sindy_sac_seeds0-2/seed0
 resume: auto
 checkpoint_every: 1
 progress: false
 stop_at_return: null
+stop_when_held: null
+held_return: null
 env:
   name: mountaincar
   max_steps: 999
