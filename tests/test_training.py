@@ -20,7 +20,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint
+from torchrl.data import ListStorage, ReplayBuffer
 from torchrl.envs import ExplorationType, set_exploration_type
+from torchrl.envs.transforms import RewardScaling
 from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
@@ -295,9 +297,6 @@ def test_replay_buffer_rows_restore_a_wrapped_buffer_that_samples_like_the_saved
 
 
 def test_replay_buffer_rows_refuse_a_buffer_they_cannot_restore_exactly() -> None:
-    from torchrl.data import ListStorage, ReplayBuffer
-    from torchrl.envs.transforms import RewardScaling
-
     with pytest.raises(TypeError, match="TensorStorage, got ListStorage"):
         ReplayBufferRows(ReplayBuffer(storage=ListStorage(4)))
     with pytest.raises(TypeError, match="transforms"):
