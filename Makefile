@@ -6,7 +6,8 @@ STAMP := $(VENV)/.installed
 TORCH_PIN := torch==2.13.0
 # Episodes of `make run`: as many as finish in under 30 minutes on a 2-core machine (see README).
 RUN_EPISODES ?= 10
-# Test processes (pytest-xdist); 0 runs the suite in this process.
+# Test processes (pytest-xdist; tests sharing an expensive module fixture carry one
+# xdist_group, which --dist loadgroup keeps on one worker); 0 runs the suite in this process.
 TEST_WORKERS ?= 2
 
 .PHONY: venv run example test test-slow bench lint format clean
@@ -28,7 +29,7 @@ example: venv
 	$(PY) examples/compose_modules.py
 
 test: venv
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --durations=15
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=15
 
 test-slow: venv
 	$(PY) -m pytest -q -m slow

@@ -21,6 +21,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# one xdist worker builds the wheel and its venv once for every test here (``make test``)
+pytestmark = pytest.mark.xdist_group("packaging")
+
 # Module -> top-level packages that importing it must not load.
 LIGHT_IMPORTS = {
     "torchrl_oscar.theory": ("torchrl", "gymnasium", "dm_control"),

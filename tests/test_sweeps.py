@@ -134,6 +134,10 @@ def test_a_noise_sweep_writes_a_folder_per_family_and_plots_one_figure_per_noise
         assert _png_size(sweep / f"{figure}.png")[0] > 1000
 
 
+#: the tests of one ``curves_sweep``: one xdist worker, so the sweep runs once (``make test``)
+ONE_SWEEP = pytest.mark.xdist_group("curves_sweep")
+
+
 @pytest.fixture(scope="module")
 def curves_sweep(tmp_path_factory) -> Path:
     """A real MountainCar sweep on the joblib launcher: OSCAR and SAC, two seeds each (two
@@ -145,6 +149,7 @@ def curves_sweep(tmp_path_factory) -> Path:
     return sweep
 
 
+@ONE_SWEEP
 def test_joblib_sweep_writes_one_run_per_job_with_its_metadata(curves_sweep) -> None:
     jobs = sorted(p.name for p in curves_sweep.iterdir() if p.is_dir())
     assert jobs == ["oscar_seed0", "oscar_seed1", "sac_seed0", "sac_seed1"]
@@ -161,6 +166,7 @@ def test_joblib_sweep_writes_one_run_per_job_with_its_metadata(curves_sweep) -> 
     assert rows0[0]["return"] != rows1[0]["return"]
 
 
+@ONE_SWEEP
 def test_rerunning_a_sweep_with_more_episodes_continues_every_job(curves_sweep, tmp_path) -> None:
     sweep = tmp_path / "fig2a"
     shutil.copytree(curves_sweep, sweep)
@@ -213,6 +219,7 @@ def test_ray_cluster_config_reads_the_cluster_address(monkeypatch) -> None:
     assert cfg.hydra.launcher.ray.remote.num_cpus == cfg.threads
 
 
+@ONE_SWEEP
 def test_learning_curve_is_the_across_seed_mean_and_std(curves_sweep) -> None:
     groups = group_runs(load_runs([curves_sweep]))
     assert list(groups) == [GroupKey("mountaincar", "oscar", 0.1), GroupKey("mountaincar", "sac")]
@@ -227,6 +234,7 @@ def test_learning_curve_is_the_across_seed_mean_and_std(curves_sweep) -> None:
         assert evaluation.episodes.size == 2  # eval_every=1 in the tiny budget
 
 
+@ONE_SWEEP
 def test_summary_finds_the_first_episode_that_reaches_the_bar(curves_sweep) -> None:
     runs = group_runs(load_runs([curves_sweep]))[GroupKey("mountaincar", "sac")]
     best = [max(max(r["return"], r["eval_return"]) for r in run.rows) for run in runs]
@@ -247,6 +255,7 @@ def _png_size(path: Path) -> tuple[int, int]:
         return image.size
 
 
+@ONE_SWEEP
 def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, capsys) -> None:
     out, table_md = tmp_path / "img", tmp_path / "t.md"
     plot_main([str(curves_sweep), "--out", str(out), "--table", str(table_md), "--reps", "200"])
