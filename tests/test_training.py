@@ -265,11 +265,10 @@ def test_a_checkpoint_holds_the_real_buffers_filled_rows_not_its_capacity(tmp_pa
     manifest = Checkpoint.manifest(path)["components"]
     assert {"real_buffer_rows", "imagined_buffer_rows"} <= set(manifest)
     assert not {"real_buffer", "imagined_buffer"} & set(manifest)  # TorchRL's whole dump
-    state = Checkpoint.read_component(path, "real_buffer_rows")
+    states = {n: Checkpoint.read_component(path, n) for n in manifest if n.endswith("_rows")}
     _, rows = read_run(tmp_path)
-    assert state["length"] == rows[-1]["env_steps"]  # every real step, nothing more
-    for name in ("real_buffer_rows", "imagined_buffer_rows"):
-        state = Checkpoint.read_component(path, name)
+    assert states["real_buffer_rows"]["length"] == rows[-1]["env_steps"]  # every real step
+    for name, state in states.items():
         row_bytes = TensorDict(state["rows"], batch_size=[state["length"]]).bytes()
         folder = path / manifest[name]["path"]
         assert _folder_bytes(folder) <= row_bytes + 64 * 1024, name  # the rows and metadata

@@ -117,6 +117,11 @@ class ReplayBufferRows:
         self.buffer.sampler.load_state_dict(state["sampler"])
 
 
+def _rows_name(buffer_name: str) -> str:
+    """The component a buffer's filled rows are saved under (the bare name is the old dump)."""
+    return f"{buffer_name}_rows"
+
+
 def _remove_unfinished_saves(directory: Path) -> None:
     """Delete what a killed save left behind (TorchRL's hidden ``.checkpoint-*`` stage, backup
     and delete folders); published checkpoints are never hidden."""
@@ -195,9 +200,9 @@ class RunCheckpoint:
         for name, env in zip(("env_noise", "eval_env_noise"), envs, strict=False):
             if getattr(env, "transition_noise", None) is not None:
                 parts[name] = env.transition_noise
-        # saved as their filled rows under "<name>_rows"; under the bare name (TorchRL's whole
-        # dump, what checkpoints before ReplayBufferRows hold) they are restored, never saved
-        parts.update({f"{name}_rows": ReplayBufferRows(b) for name, b in buffers.items()})
+        # saved as their filled rows (_rows_name); under the bare name (TorchRL's whole dump,
+        # what checkpoints before ReplayBufferRows hold) restored, never saved (see save)
+        parts.update({_rows_name(name): ReplayBufferRows(b) for name, b in buffers.items()})
         parts.update(buffers)
         self.checkpoint = Checkpoint(rng=GlobalRNGState(), **parts)
         self._run_state = run_state
@@ -210,8 +215,7 @@ class RunCheckpoint:
             interval=int(every),
             keep_last=keep_last,
             # an empty buffer is not saved; an old checkpoint holds the bare names
-            optional=(*buffers, *(f"{name}_rows" for name in buffers)),
-            exclude=tuple(buffers),
+            optional=(*buffers, *map(_rows_name, buffers)),
             resume_path=latest,
         )
         self.resumed = False
@@ -234,7 +238,7 @@ class RunCheckpoint:
         if self._sindy is not None:
             self._run_state["sindy_input_names"] = self._sindy.input_names
         self._runner.exclude = frozenset(self._buffers) | {
-            f"{name}_rows" for name, buffer in self._buffers.items() if not len(buffer)
+            _rows_name(name) for name, buffer in self._buffers.items() if not len(buffer)
         }
         return self._runner.save(episode, force=force)
 
