@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -451,9 +452,37 @@ def test_improvements_compare_each_oscar_group_with_each_baseline_of_its_env(tmp
     # the evaluation scores are the finals + 1 for every seed: the same comparisons
     assert found[3].final_eval_return.point == pytest.approx(12 / 16)
     table = improvement_table(found)
-    assert "| MountainCar | OSCAR (λ = 0.1) > SAC | 4 vs 4 | 1.00 [1.00, 1.00] |" in table
-    assert "| MountainCar | OSCAR (λ = 1) > SAC | 4 vs 4 | 0.75 [" in table
+    assert "| MountainCar | OSCAR (λ = 0.1) > SAC | 4 vs 4 | 2 | 1.00 [1.00, 1.00] |" in table
+    assert "| MountainCar | OSCAR (λ = 1) > SAC | 4 vs 4 | 2 | 0.75 [" in table
     assert improvement_table([]) == ""
+
+
+def test_improvements_score_groups_of_different_lengths_at_the_shorter_budget(tmp_path) -> None:
+    """OSCAR ran 3 episodes and collapsed in the third; SAC ran 2. At SAC's budget OSCAR is
+    ahead on every pair of seeds; its third episode, which SAC never reached, must not count."""
+    for seed in range(3):
+        write_run(
+            tmp_path / f"oscar{seed}",
+            [0.0, 95.0 + seed, -500.0],
+            {2: 96.0 + seed, 3: -600.0},
+            algo="oscar",
+            ball_scale=0.1,
+            seed=seed,
+        )
+        write_run(tmp_path / f"sac{seed}", [0.0, -2.0 - seed], {2: -1.0 - seed}, seed=seed)
+    write_run(tmp_path / "sac3", [0.0, -3.0, -1.0], {2: -2.0}, seed=3)  # one SAC seed ran 3
+    [found] = improvements(group_runs(load_runs([tmp_path])), reps=REPS)
+    assert found.episodes == 2 and found.seeds == (3, 4)
+    assert found.final_return == Interval(1.0, 1.0, 1.0)
+    assert found.final_eval_return == Interval(1.0, 1.0, 1.0)
+    assert "| MountainCar | OSCAR (λ = 0.1) > SAC | 3 vs 4 | 2 | 1.00 [1.00, 1.00] |" in (
+        improvement_table([found])
+    )
+    # cut to one episode (every seed returned 0 there): all ties, P = 0.5
+    [at_one] = improvements(
+        group_runs([replace(r, rows=r.rows[:1]) for r in load_runs([tmp_path])]), reps=REPS
+    )
+    assert at_one.episodes == 1 and at_one.final_return.point == pytest.approx(0.5)
 
 
 def test_runs_under_different_noise_are_different_groups_compared_only_within_their_noise(
@@ -688,7 +717,7 @@ def test_oscar_plot_writes_both_figures_the_tables_and_the_commits(tmp_path, cap
     assert f"| {iqm_cell} |" in table  # the OSCAR row's IQM of the final training return
     poi = probability_of_improvement(oscar, [-2.0, -2.5, -3.0, -1.0], reps=REPS)
     assert poi.point == pytest.approx(12 / 16)
-    assert f"| MountainCar | OSCAR (λ = 0.1) > SAC | 4 vs 4 | {poi.format(2)} |" in table
+    assert f"| MountainCar | OSCAR (λ = 0.1) > SAC | 4 vs 4 | 2 | {poi.format(2)} |" in table
     printed = capsys.readouterr().out
     assert table.split("\n\n")[0] in printed
     assert "8 runs; commits (run.json, resumes included): abc1234 (4 runs), def5678 (4 runs)" in (

@@ -775,11 +775,13 @@ def summary_table(
 @dataclass(frozen=True)
 class Improvement:
     """``P(OSCAR > baseline)`` on one env, per score (:data:`SCORES`), with the seeds behind
-    each."""
+    each and the budget both groups were scored at (``episodes``: the shorter group's, so a
+    200-episode OSCAR run meets a 40-episode baseline at episode 40)."""
 
     oscar: GroupKey
     baseline: GroupKey
     seeds: tuple[int, int]
+    episodes: int
     final_return: Interval
     final_eval_return: Interval
 
@@ -791,7 +793,10 @@ def improvements(
     seed: int = BOOTSTRAP_SEED,
 ) -> list[Improvement]:
     """The probability of improvement of every OSCAR group (each λ) over every other group of
-    the same env and noise, for each score; none between two OSCAR groups (a λ ablation)."""
+    the same env and noise, for each score; none between two OSCAR groups (a λ ablation).
+    Both groups are scored at one budget, the fewest episodes any of their seeds ran: runs
+    of different lengths would otherwise compare OSCAR's last episode with a baseline's
+    earlier one."""
     result = []
     for key, runs in groups.items():
         if key.algo != OSCAR:
@@ -799,16 +804,19 @@ def improvements(
         for other, other_runs in groups.items():
             if other.figure != key.figure or other.algo == OSCAR:
                 continue
+            budget = min(run.episodes for run in [*runs, *other_runs])
+            cut = [[replace(run, rows=run.rows[:budget]) for run in g] for g in (runs, other_runs)]
             per_score = {
                 score: probability_of_improvement(
-                    final_scores(runs, column),
-                    final_scores(other_runs, column),
+                    final_scores(cut[0], column),
+                    final_scores(cut[1], column),
                     reps=reps,
                     seed=seed,
                 )
                 for score, (column, _) in SCORES.items()
             }
-            result.append(Improvement(key, other, (len(runs), len(other_runs)), **per_score))
+            seeds = (len(runs), len(other_runs))
+            result.append(Improvement(key, other, seeds, budget, **per_score))
     return result
 
 
@@ -817,13 +825,14 @@ def improvement_table(comparisons: Sequence[Improvement]) -> str:
     score (:data:`SCORES`); empty text if there is nothing to compare."""
     if not comparisons:
         return ""
-    header = ["env", "comparison", "seeds"]
+    header = ["env", "comparison", "seeds", "episodes (both groups cut to)"]
     header += [f"P(OSCAR > baseline), {name} [95% CI]" for _, name in SCORES.values()]
     rows = [
         [
             ENV_LABELS.get(c.oscar.env, c.oscar.env),
             f"{c.oscar.label} > {c.baseline.label}",
             f"{c.seeds[0]} vs {c.seeds[1]}",
+            str(c.episodes),
             *(getattr(c, score).format(2) for score in SCORES),
         ]
         for c in comparisons

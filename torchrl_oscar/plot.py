@@ -12,8 +12,9 @@ across seeds per real episode, and ``<env>_iqm.png``, the IQM across seeds with 
 stratified-bootstrap CIs (``<env>_<family><scale>.png`` for noisy runs, e.g.
 ``acrobot_laplace0.5.png``).
 Prints the results table (Markdown; mean ± std and IQM [95 % CI] of each score), the
-probability of improvement of OSCAR over each baseline of the same env and noise, and the
-commits that wrote the runs. Each env's solving bar is its runs' ``run.json`` ``solved_return``.
+probability of improvement of OSCAR over each baseline of the same env and noise (both cut to
+the shorter group's episodes), and the commits that wrote the runs. Each env's solving bar
+is its runs' ``run.json`` ``solved_return``.
 A seed that stopped after holding the goal (``stop_when_held``) is carried forward at its held
 level to its group's length, dashed, and the table's ``episodes`` cell says how many were.
 """
