@@ -6,7 +6,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -479,9 +478,7 @@ def test_improvements_score_groups_of_different_lengths_at_the_shorter_budget(tm
         improvement_table([found])
     )
     # cut to one episode (every seed returned 0 there): all ties, P = 0.5
-    [at_one] = improvements(
-        group_runs([replace(r, rows=r.rows[:1]) for r in load_runs([tmp_path])]), reps=REPS
-    )
+    [at_one] = improvements(group_runs([r.first(1) for r in load_runs([tmp_path])]), reps=REPS)
     assert at_one.episodes == 1 and at_one.final_return.point == pytest.approx(0.5)
 
 

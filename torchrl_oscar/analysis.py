@@ -218,6 +218,10 @@ class RunResults:
     def column(self, name: str) -> np.ndarray:
         return np.array([row[name] for row in self.rows], dtype=float)
 
+    def first(self, episodes: int) -> RunResults:
+        """The run cut to its first ``episodes`` episodes (runs compared at one budget)."""
+        return replace(self, rows=self.rows[:episodes])
+
 
 def _run_dir(path: Path) -> Path:
     """The run folder a root file names (its ``results.csv`` or ``run.json``)."""
@@ -805,7 +809,7 @@ def improvements(
             if other.figure != key.figure or other.algo == OSCAR:
                 continue
             budget = min(run.episodes for run in [*runs, *other_runs])
-            cut = [[replace(run, rows=run.rows[:budget]) for run in g] for g in (runs, other_runs)]
+            cut = [[run.first(budget) for run in g] for g in (runs, other_runs)]
             per_score = {
                 score: probability_of_improvement(
                     final_scores(cut[0], column),

@@ -22,7 +22,6 @@ level to its group's length, dashed, and the table's ``episodes`` cell says how 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -109,7 +108,7 @@ def plot_sweep(
     """
     runs = load_runs(roots)
     if episodes is not None:
-        runs = [dataclasses.replace(run, rows=run.rows[:episodes]) for run in runs]
+        runs = [run.first(episodes) for run in runs]
     groups = {
         key: carry_forward_held(members, episodes) for key, members in group_runs(runs).items()
     }
