@@ -212,12 +212,17 @@ def test_tensorboard_resume_purges_the_steps_after_the_checkpoint(tmp_path) -> N
     run(compose(tiny("sac", "mountaincar", straight, "logger=tensorboard", "episodes=3")))
     split = tmp_path / "split"
     run(compose(tiny("sac", "mountaincar", split, "logger=tensorboard", "episodes=2")))
+    # readers order event files by name, `<unix second>.<host>.<pid>.<writer count>`, and the
+    # count is not zero-padded: within one second of one process (here, not in real resumes)
+    # writer 10 would be read before writer 9. A later second orders them as processes would.
+    time.sleep(1.1)
     # what a process killed after its checkpoint would leave: an event past the checkpoint
     from torch.utils.tensorboard import SummaryWriter
 
     stale = SummaryWriter(str(split / "mountaincar_sac_seed0"))
     stale.add_scalar("train/return", 12345.0, global_step=150)
     stale.close()
+    time.sleep(1.1)
     more = ["logger=tensorboard", "episodes=3", "resume=auto"]
     run(compose(tiny("sac", "mountaincar", split, *more)))
     assert steps(split) == steps(straight)
