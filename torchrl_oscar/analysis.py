@@ -809,11 +809,12 @@ def improvements(
             if other.figure != key.figure or other.algo == OSCAR:
                 continue
             budget = min(run.episodes for run in [*runs, *other_runs])
-            cut = [[run.first(budget) for run in g] for g in (runs, other_runs)]
+            ours = [run.first(budget) for run in runs]
+            theirs = [run.first(budget) for run in other_runs]
             per_score = {
                 score: probability_of_improvement(
-                    final_scores(cut[0], column),
-                    final_scores(cut[1], column),
+                    final_scores(ours, column),
+                    final_scores(theirs, column),
                     reps=reps,
                     seed=seed,
                 )
