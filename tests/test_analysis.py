@@ -767,13 +767,18 @@ def test_retention_after_first_reaching_the_bar(tmp_path, evals, reached_at, wor
         retention(run, reach=-250, floor=-150)
 
 
-def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -> None:
+def _example(name: str):
+    """An ``examples/`` script loaded as a module."""
     spec = importlib.util.spec_from_file_location(
-        "noise_learning_example",
-        Path(__file__).resolve().parents[1] / "examples" / "noise_learning.py",
+        f"{name}_example", Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
     )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -> None:
+    module = _example("noise_learning")
     noise = ("student_t", 0.1)
     write_run(tmp_path / "a", [-500.0, -300.0, -140.0], env="acrobot", seed=0, noise=noise)
     write_run(
@@ -787,3 +792,33 @@ def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -
     )
     assert line in text
     assert "| 2, — (bar -300) |" in module.table(runs, episodes=2, bars={"acrobot": -300.0})
+
+
+def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tmp_path) -> None:
+    module = _example("block_returns")
+    oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
+    write_run(tmp_path / "o0", [-500.0, -300.0, -200.0, -100.0], seed=0, **oscar)
+    write_run(tmp_path / "o1", [-400.0, -500.0, -150.0, -110.0], seed=1, **oscar)
+    # -499: the goal reached on the 500th step (Acrobot pays 0 there); seed 1 stops at 3
+    write_run(tmp_path / "s0", [-500.0, -499.0, -500.0, -500.0], env="acrobot", seed=0)
+    write_run(tmp_path / "s1", [-500.0, -500.0, -400.0], env="acrobot", seed=1)
+    text = module.table(load_runs([tmp_path]), [(1, 2), (3, 4)], "OSCAR (λ = 1)")
+    lines = text.split("\n")
+    assert lines[0] == (
+        "| episodes | OSCAR (λ = 1) | SAC | goal rate OSCAR (λ = 1) / SAC "
+        "| P(OSCAR (λ = 1) > SAC) |"
+    )
+    # block 1-2: OSCAR seeds -400 and -450 (std 35), 2 of 4 goals; SAC -499.5 and -500, 1 of 4
+    assert lines[2] == "| 1–2 | -425 ± 35 | -500 ± 0 | 50% / 25% | 1.00 [1.00, 1.00] |"
+    # block 3-4: SAC's seed 1 did not run episode 4, so SAC has no block mean
+    assert lines[3] == "| 3–4 | -140 ± 14 | — | 100% / — | — |"
+    with pytest.raises(ValueError, match="reference 'OSCAR' is not a group here"):
+        module.table(load_runs([tmp_path]), [(1, 2)], "OSCAR")
+
+
+def test_block_returns_rejects_a_block_that_is_not_first_dash_last() -> None:
+    module = _example("block_returns")
+    assert module.parse_block("21-40") == (21, 40)
+    for bad in ["40-21", "0-3", "a-b", "21"]:
+        with pytest.raises(Exception, match=f"block '{bad}'"):
+            module.parse_block(bad)

@@ -1,0 +1,119 @@
+"""Returns per block of episodes: the block tables of ``docs/results.md`` (Figs. 1b and 3b).
+
+Reads every run below the given folders, groups them (:func:`~torchrl_oscar.analysis.
+group_runs`) and prints one line per block of episodes (``21-40``: episodes 21 to 40) with,
+per group, the mean training return of each seed over the block (mean ± std across seeds) and
+the share of the block's episodes that reached the goal, then the probability that a seed of
+the reference group (``--reference``, a group's label; the first group by default) beats a
+seed of each other group on that block mean (bootstrap 95 % CI). A group whose seeds did not
+all run the whole block shows ``—``. Unlike a final return, a block mean shows learning that
+came earlier or was lost later.
+
+Run: ``python examples/block_returns.py docs/runs/paper_acrobot/fig1b --blocks 1-20 21-40
+--reference "OSCAR (λ = 1)"``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import numpy as np
+
+from torchrl_oscar.analysis import RunResults, group_runs, load_runs, probability_of_improvement
+
+#: episode limits of the tasks that end at the goal (a shorter episode reached it)
+STEP_LIMITS = {"mountaincar": 999, "acrobot": 500}
+#: Acrobot pays -1 per step and 0 on the step that reaches the goal, so a return above -500
+#: reached it, also on the 500th step, where the episode's length cannot tell
+TIMEOUT_RETURNS = {"acrobot": -500.0}
+
+
+def parse_block(text: str) -> tuple[int, int]:
+    """``"21-40"`` -> ``(21, 40)``; a clear error for anything else."""
+    first, _, last = text.partition("-")
+    try:
+        block = int(first), int(last)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"block {text!r} is not FIRST-LAST, e.g. 21-40") from None
+    if not 1 <= block[0] <= block[1]:
+        raise argparse.ArgumentTypeError(f"block {text!r} needs 1 <= FIRST <= LAST")
+    return block
+
+
+def reached_goal(env: str, row: dict[str, float]) -> bool:
+    """Whether a training episode reached the goal (``False`` for tasks without one)."""
+    if env in TIMEOUT_RETURNS:
+        return row["return"] > TIMEOUT_RETURNS[env]
+    limit = STEP_LIMITS.get(env)
+    return limit is not None and row["length"] < limit
+
+
+def block_means(
+    runs: Sequence[RunResults], first: int, last: int
+) -> tuple[list[float], float] | None:
+    """Per-seed mean training return over episodes ``first..last`` and the share of those
+    episodes that reached the goal; ``None`` unless every seed ran the whole block."""
+    means, goals = [], []
+    for run in runs:
+        rows = [row for row in run.rows if first <= row["episode"] <= last]
+        if len(rows) < last - first + 1:
+            return None
+        means.append(float(np.mean([row["return"] for row in rows])))
+        goals += [reached_goal(run.metadata.env, row) for row in rows]
+    return means, float(np.mean(goals))
+
+
+def table(runs: list[RunResults], blocks: Sequence[tuple[int, int]], reference: str | None) -> str:
+    """The Markdown table, one line per block."""
+    groups = {key.label: members for key, members in group_runs(runs).items()}
+    if not groups:
+        raise ValueError("no runs found")
+    reference = reference or next(iter(groups))
+    if reference not in groups:
+        raise ValueError(f"reference {reference!r} is not a group here; groups: {list(groups)}")
+    others = [label for label in groups if label != reference]
+    labels = [reference, *others]
+    header = ["episodes", *labels, "goal rate " + " / ".join(labels)] + [
+        f"P({reference} > {label})" for label in others
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for first, last in blocks:
+        stats = {label: block_means(groups[label], first, last) for label in labels}
+        cells = [f"{first}–{last}"]
+        for label in labels:
+            if stats[label] is None:
+                cells.append("—")
+                continue
+            means = stats[label][0]
+            spread = f" ± {np.std(means, ddof=1):.0f}" if len(means) > 1 else ""
+            cells.append(f"{np.mean(means):.0f}{spread}")
+        cells.append(
+            " / ".join("—" if stats[lb] is None else f"{stats[lb][1]:.0%}" for lb in labels)
+        )
+        for label in others:
+            if stats[reference] is None or stats[label] is None:
+                cells.append("—")
+            else:
+                cells.append(
+                    probability_of_improvement(stats[reference][0], stats[label][0]).format(2)
+                )
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("roots", nargs="+", help="run or sweep folders")
+    parser.add_argument(
+        "--blocks", nargs="+", type=parse_block, required=True, help="FIRST-LAST, e.g. 21-40"
+    )
+    parser.add_argument(
+        "--reference", help='the group the others are compared to, e.g. "OSCAR (λ = 1)"'
+    )
+    args = parser.parse_args(argv)
+    print(table(load_runs(args.roots), args.blocks, args.reference))
+
+
+if __name__ == "__main__":
+    main()
