@@ -41,19 +41,20 @@ def parse_block(text: str) -> tuple[int, int]:
     return block
 
 
-def reached_goal(env: str, row: dict[str, float]) -> bool:
-    """Whether a training episode reached the goal (``False`` for tasks without one)."""
+def reached_goal(env: str, row: dict[str, float]) -> bool | None:
+    """Whether a training episode reached the goal (``None`` for tasks without one)."""
     if env in TIMEOUT_RETURNS:
         return row["return"] > TIMEOUT_RETURNS[env]
     limit = STEP_LIMITS.get(env)
-    return limit is not None and row["length"] < limit
+    return None if limit is None else row["length"] < limit
 
 
 def block_means(
     runs: Sequence[RunResults], first: int, last: int
 ) -> tuple[list[float], float] | None:
     """Per-seed mean training return over episodes ``first..last`` and the share of those
-    episodes that reached the goal; ``None`` unless every seed ran the whole block."""
+    episodes that reached the goal (NaN for tasks without one); ``None`` unless every seed
+    ran the whole block."""
     means, goals = [], []
     for run in runs:
         rows = [row for row in run.rows if first <= row["episode"] <= last]
@@ -61,14 +62,18 @@ def block_means(
             return None
         means.append(float(np.mean([row["return"] for row in rows])))
         goals += [reached_goal(run.metadata.env, row) for row in rows]
-    return means, float(np.mean(goals))
+    return means, float("nan") if None in goals else float(np.mean(goals))
 
 
 def table(runs: list[RunResults], blocks: Sequence[tuple[int, int]], reference: str | None) -> str:
     """The Markdown table, one line per block."""
-    groups = {key.label: members for key, members in group_runs(runs).items()}
-    if not groups:
+    grouped = group_runs(runs)
+    if not grouped:
         raise ValueError("no runs found")
+    envs = sorted({key.env for key in grouped})
+    if len(envs) > 1:
+        raise ValueError(f"runs of several envs {envs}; give the folders of one env")
+    groups = {key.label: members for key, members in grouped.items()}
     reference = reference or next(iter(groups))
     if reference not in groups:
         raise ValueError(f"reference {reference!r} is not a group here; groups: {list(groups)}")
@@ -89,7 +94,10 @@ def table(runs: list[RunResults], blocks: Sequence[tuple[int, int]], reference: 
             spread = f" ± {np.std(means, ddof=1):.0f}" if len(means) > 1 else ""
             cells.append(f"{np.mean(means):.0f}{spread}")
         cells.append(
-            " / ".join("—" if stats[lb] is None else f"{stats[lb][1]:.0%}" for lb in labels)
+            " / ".join(
+                "—" if stats[lb] is None or np.isnan(stats[lb][1]) else f"{stats[lb][1]:.0%}"
+                for lb in labels
+            )
         )
         for label in others:
             if stats[reference] is None or stats[label] is None:

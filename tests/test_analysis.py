@@ -814,6 +814,14 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
     assert lines[3] == "| 3–4 | -140 ± 14 | — | 100% / — | — |"
     with pytest.raises(ValueError, match="reference 'OSCAR' is not a group here"):
         module.table(load_runs([tmp_path]), [(1, 2)], "OSCAR")
+    # Swing-up has no goal: its goal rate is "—", not 0 %
+    write_run(tmp_path / "swing", [10.0, 20.0], env="swingup", seed=0)
+    write_run(tmp_path / "swing1", [30.0, 40.0], env="swingup", seed=1)
+    swing = module.table(load_runs([tmp_path / "swing", tmp_path / "swing1"]), [(1, 2)], None)
+    # seed means 15 and 35
+    assert swing.split("\n")[2] == "| 1–2 | 25 ± 14 | — |"
+    with pytest.raises(ValueError, match=r"runs of several envs \['acrobot', 'swingup'\]"):
+        module.table(load_runs([tmp_path]), [(1, 2)], None)
 
 
 def test_block_returns_rejects_a_block_that_is_not_first_dash_last() -> None:
