@@ -21,9 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from torchrl_oscar.analysis import RunResults, group_runs, load_runs, probability_of_improvement
+from torchrl_oscar.tasks import get_task
 
-#: episode limits of the tasks that end at the goal (a shorter episode reached it)
-STEP_LIMITS = {"mountaincar": 999, "acrobot": 500}
 #: Acrobot pays -1 per step and 0 on the step that reaches the goal, so a return above -500
 #: reached it, also on the 500th step, where the episode's length cannot tell
 TIMEOUT_RETURNS = {"acrobot": -500.0}
@@ -42,11 +41,14 @@ def parse_block(text: str) -> tuple[int, int]:
 
 
 def reached_goal(env: str, row: dict[str, float]) -> bool | None:
-    """Whether a training episode reached the goal (``None`` for tasks without one)."""
+    """Whether a training episode reached the goal: it ended before the task's step limit
+    (``None`` for tasks without a goal)."""
     if env in TIMEOUT_RETURNS:
         return row["return"] > TIMEOUT_RETURNS[env]
-    limit = STEP_LIMITS.get(env)
-    return None if limit is None else row["length"] < limit
+    task = get_task(env)
+    if task.progress_fn is None:
+        return None
+    return row["length"] < task.hyperparameters.max_episode_steps
 
 
 def block_means(
