@@ -23,9 +23,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from torchrl_oscar.analysis import ENV_LABELS, RunResults, group_runs, load_runs
+from torchrl_oscar.tasks import get_task
 
-#: episode limits of the tasks that end at the goal (a shorter episode reached it)
-STEP_LIMITS = {"mountaincar": 999, "acrobot": 500}
 LAST = 10
 
 
@@ -58,7 +57,9 @@ def table(runs: list[RunResults], episodes: int, bars: dict[str, float]) -> str:
     ]
     for key, members in group_runs(runs).items():
         bar = bars.get(key.env, members[0].solved_return)
-        limit = STEP_LIMITS.get(key.env)
+        task = get_task(key.env)
+        # a task that ends at the goal: an episode shorter than its step limit reached it
+        limit = task.hyperparameters.max_episode_steps if task.progress_fn else None
         reached = [len(run.rows[:episodes]) for run in members]
         solved = [first_at_or_above(run, bar, episodes) for run in members]
         goals = [first_goal(run, limit, episodes) if limit else None for run in members]
