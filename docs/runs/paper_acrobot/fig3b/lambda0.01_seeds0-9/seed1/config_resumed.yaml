@@ -1,14 +1,16 @@
 seed: 1
-episodes: 40
+episodes: 200
 device: cpu
 threads: 1
 precision: fp32
 compile: false
-run_dir: /work/runs16/fig3b_acrobot_lambda/lambda0.01_seeds0-9/seed1
+run_dir: /work/runs18/fig3b_acrobot_lambda/lambda0.01_seeds0-9/seed1
 resume: auto
 checkpoint_every: 1
 progress: false
 stop_at_return: null
+stop_when_held: null
+held_return: null
 env:
   name: acrobot
   max_steps: 500
