@@ -3,7 +3,8 @@
 Reads every run below the given folders, groups them (:func:`~torchrl_oscar.analysis.
 group_runs`) and prints one line per block of episodes (``21-40``: episodes 21 to 40) with,
 per group, the mean training return of each seed over the block (mean ± std across seeds) and
-the share of the block's episodes that reached the goal, then the probability that a seed of
+the share of the block's episodes that reached the goal (:meth:`~torchrl_oscar.tasks.Task.
+reached_goal`), then the probability that a seed of
 the reference group (``--reference``, a group's label; the first group by default) beats a
 seed of each other group on that block mean (bootstrap 95 % CI). A group whose seeds did not
 all run the whole block shows ``—``. Unlike a final return, a block mean shows learning that
@@ -23,10 +24,6 @@ import numpy as np
 from torchrl_oscar.analysis import RunResults, group_runs, load_runs, probability_of_improvement
 from torchrl_oscar.tasks import get_task
 
-#: Acrobot pays -1 per step and 0 on the step that reaches the goal, so a return above -500
-#: reached it, also on the 500th step, where the episode's length cannot tell
-TIMEOUT_RETURNS = {"acrobot": -500.0}
-
 
 def parse_block(text: str) -> tuple[int, int]:
     """``"21-40"`` -> ``(21, 40)``; a clear error for anything else."""
@@ -38,17 +35,6 @@ def parse_block(text: str) -> tuple[int, int]:
     if not 1 <= block[0] <= block[1]:
         raise argparse.ArgumentTypeError(f"block {text!r} needs 1 <= FIRST <= LAST")
     return block
-
-
-def reached_goal(env: str, row: dict[str, float]) -> bool | None:
-    """Whether a training episode reached the goal: it ended before the task's step limit
-    (``None`` for tasks without a goal)."""
-    if env in TIMEOUT_RETURNS:
-        return row["return"] > TIMEOUT_RETURNS[env]
-    task = get_task(env)
-    if task.progress_fn is None:
-        return None
-    return row["length"] < task.hyperparameters.max_episode_steps
 
 
 def block_means(
@@ -63,7 +49,8 @@ def block_means(
         if len(rows) < last - first + 1:
             return None
         means.append(float(np.mean([row["return"] for row in rows])))
-        goals += [reached_goal(run.metadata.env, row) for row in rows]
+        task = get_task(run.metadata.env)
+        goals += [task.reached_goal(row["return"], int(row["length"])) for row in rows]
     return means, float("nan") if None in goals else float(np.mean(goals))
 
 

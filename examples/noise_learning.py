@@ -6,8 +6,8 @@ group_runs`) and prints, per group and over its first ``--episodes`` real episod
 
 - per seed, the first episode whose training or evaluation return reaches the bar (the task's
   ``solved_return``, or ``--bar env=value``; ``—`` if none);
-- per seed, the first episode that reached the goal at all (the episode ended before its step
-  limit: Acrobot and MountainCar end at the goal);
+- per seed, the first episode that reached the goal at all
+  (:meth:`~torchrl_oscar.tasks.Task.reached_goal`: Acrobot and MountainCar end at the goal);
 - the mean training return of the last 10 episodes (mean ± std across seeds) and the fraction
   of those episodes that reached the goal.
 
@@ -36,12 +36,16 @@ def first_at_or_above(run: RunResults, bar: float, episodes: int) -> int | None:
     return None
 
 
-def first_goal(run: RunResults, limit: int, episodes: int) -> int | None:
-    """First training episode ≤ ``episodes`` that ended before ``limit`` steps."""
-    for row in run.rows[:episodes]:
-        if row["length"] < limit:
-            return int(row["episode"])
-    return None
+def _goals(run: RunResults, episodes: int) -> list[bool | None]:
+    """Per training episode ≤ ``episodes``: did it reach the goal (``None``: no goal)."""
+    task = get_task(run.metadata.env)
+    return [task.reached_goal(row["return"], int(row["length"])) for row in run.rows[:episodes]]
+
+
+def first_goal(run: RunResults, episodes: int) -> int | None:
+    """First training episode ≤ ``episodes`` that reached the goal."""
+    goals = _goals(run, episodes)
+    return next((int(run.rows[i]["episode"]) for i, goal in enumerate(goals) if goal), None)
 
 
 def _seeds(values: Sequence[int | None]) -> str:
@@ -57,24 +61,22 @@ def table(runs: list[RunResults], episodes: int, bars: dict[str, float]) -> str:
     ]
     for key, members in group_runs(runs).items():
         bar = bars.get(key.env, members[0].solved_return)
-        task = get_task(key.env)
-        # a task that ends at the goal: an episode shorter than its step limit reached it
-        limit = task.hyperparameters.max_episode_steps if task.progress_fn else None
         reached = [len(run.rows[:episodes]) for run in members]
         solved = [first_at_or_above(run, bar, episodes) for run in members]
-        goals = [first_goal(run, limit, episodes) if limit else None for run in members]
+        goals = [first_goal(run, episodes) for run in members]
         last = [run.column("return")[:episodes][-LAST:] for run in members]
-        lengths = [run.column("length")[:episodes][-LAST:] for run in members]
         means = [float(np.mean(r)) for r in last]
         spread = f" ± {np.std(means, ddof=1):.0f}" if len(means) > 1 else ""
-        goal_rate = np.mean([np.mean(length < limit) for length in lengths]) if limit else np.nan
+        last_goals = [_goals(run, episodes)[-LAST:] for run in members]
+        no_goal = any(None in goals_ for goals_ in last_goals)  # a task without a goal
+        goal_rate = "—" if no_goal else f"{np.mean([np.mean(g) for g in last_goals]):.0%}"
         span = (
             f"{min(reached)}" if min(reached) == max(reached) else f"{min(reached)}–{max(reached)}"
         )
         lines.append(
             f"| {ENV_LABELS.get(key.env, key.env)} | {key.label} | {len(members)} | {span} "
             f"| {_seeds(solved)} (bar {bar:g}) | {_seeds(goals)} "
-            f"| {np.mean(means):.0f}{spread} | {goal_rate:.0%} |"
+            f"| {np.mean(means):.0f}{spread} | {goal_rate} |"
         )
     return "\n".join(lines)
 

@@ -70,8 +70,10 @@ def write_run(
     train_ratio: float | None = None,
     precision: str = "fp32",
     held_goal: dict | None = None,
+    lengths: list[int] | None = None,
 ) -> Path:
-    """A run folder as training writes it: one row per episode, 10 s per episode."""
+    """A run folder as training writes it: one row per episode (100 steps unless ``lengths``
+    says otherwise), 10 s per episode."""
     metadata = RunMetadata(
         env=env,
         algo=algo,
@@ -86,13 +88,14 @@ def write_run(
         held_goal=held_goal,
     )
     writer = ResultsWriter(folder, metadata)
-    for episode, value in enumerate(returns, start=1):
+    lengths = lengths or [100] * len(returns)
+    for episode, (value, length) in enumerate(zip(returns, lengths, strict=True), start=1):
         writer.write(
             {
                 "episode": episode,
-                "env_steps": 100 * episode,
+                "env_steps": sum(lengths[:episode]),
                 "return": value,
-                "length": 100,
+                "length": length,
                 "wall_s": 10.0 * episode,
                 "eval_return": (evals or {}).get(episode, ""),
             }
@@ -777,31 +780,55 @@ def _example(name: str):
     return module
 
 
+def acrobot_lengths(returns: list[float]) -> list[int]:
+    """Real Acrobot lengths: -1 per step and 0 on the goal step, at most 500 steps."""
+    return [min(500, 1 - int(value)) for value in returns]
+
+
 def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -> None:
     module = _example("noise_learning")
     noise = ("student_t", 0.1)
-    write_run(tmp_path / "a", [-500.0, -300.0, -140.0], env="acrobot", seed=0, noise=noise)
+    a, b = [-500.0, -300.0, -140.0], [-500.0, -499.0, -201.0]  # -499: a goal on the 500th step
+    write_run(tmp_path / "a", a, env="acrobot", seed=0, noise=noise, lengths=acrobot_lengths(a))
     write_run(
-        tmp_path / "b", [-500.0, -500.0, -200.0], {3: -120.0}, env="acrobot", seed=1, noise=noise
+        tmp_path / "b",
+        b,
+        {3: -120.0},
+        env="acrobot",
+        seed=1,
+        noise=noise,
+        lengths=acrobot_lengths(b),
     )
     runs = load_runs([tmp_path])
     text = module.table(runs, episodes=3, bars={"acrobot": -150.0})
-    # 100-step episodes all ended at the goal (limit 500); last-10 means -313, -400: -357 ± 61
+    # first goals at episode 2 (b's on the 500th step); last-10 means -313, -400: -357 ± 61;
+    # 2 of 3 episodes of each seed reached the goal
     line = (
-        "| Acrobot | SAC, student_t noise 0.1 | 2 | 3 | 3, 3 (bar -150) | 1, 1 | -357 ± 61 | 100% |"
+        "| Acrobot | SAC, student_t noise 0.1 | 2 | 3 | 3, 3 (bar -150) | 2, 2 | -357 ± 61 | 67% |"
     )
     assert line in text
     assert "| 2, — (bar -300) |" in module.table(runs, episodes=2, bars={"acrobot": -300.0})
+    # Swing-up has no goal: no first goal and a goal rate of "—", not 0 %
+    write_run(tmp_path / "swing", [10.0, 20.0], env="swingup", seed=0, solved_return=800.0)
+    swing = module.table(load_runs([tmp_path / "swing"]), episodes=2, bars={})
+    assert swing.split("\n")[2].endswith("| — (bar 800) | — | 15 | — |")
 
 
 def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tmp_path) -> None:
     module = _example("block_returns")
     oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
-    write_run(tmp_path / "o0", [-500.0, -300.0, -200.0, -100.0], seed=0, **oscar)
-    write_run(tmp_path / "o1", [-400.0, -500.0, -150.0, -110.0], seed=1, **oscar)
-    # -499: the goal reached on the 500th step (Acrobot pays 0 there); seed 1 stops at 3
-    write_run(tmp_path / "s0", [-500.0, -499.0, -500.0, -500.0], env="acrobot", seed=0)
-    write_run(tmp_path / "s1", [-500.0, -500.0, -400.0], env="acrobot", seed=1)
+    runs = {
+        "o0": [-500.0, -300.0, -200.0, -100.0],
+        "o1": [-400.0, -500.0, -150.0, -110.0],
+        # -499: the goal reached on the 500th step (Acrobot pays 0 there); seed 1 stops at 3
+        "s0": [-500.0, -499.0, -500.0, -500.0],
+        "s1": [-500.0, -500.0, -400.0],
+    }
+    for name, returns in runs.items():
+        kind = oscar if name[0] == "o" else {"env": "acrobot"}
+        write_run(
+            tmp_path / name, returns, seed=int(name[1]), lengths=acrobot_lengths(returns), **kind
+        )
     text = module.table(load_runs([tmp_path]), [(1, 2), (3, 4)], "OSCAR (λ = 1)")
     lines = text.split("\n")
     assert lines[0] == (

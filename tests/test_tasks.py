@@ -288,3 +288,32 @@ def test_progress_is_zero_at_rest_and_one_exactly_on_the_goal_line(
             .logical_or(td["next", "observation"][..., 1:2][~terminated] < 0)
             .all()
         )
+
+
+@pytest.mark.parametrize("name", ["mountaincar", "acrobot"])
+def test_reached_goal_tells_real_goal_episodes_from_timeouts(name: str) -> None:
+    """A real episode that never reaches the goal runs to the step limit and returns at most
+    ``best_return_without_goal`` (Acrobot: exactly); one that reaches it ends before the limit.
+    A return above the bound on the limit's step is a goal reached on the last step."""
+    task = get_task(name)
+    limit = task.hyperparameters.max_episode_steps
+    bound = task.best_return_without_goal
+    env = make_env(name, seed=0)
+
+    def idle(td: TensorDictBase) -> TensorDictBase:
+        td["action"] = torch.zeros(task.action_dim)  # no push: the goal stays out of reach
+        return td
+
+    timeout = env.rollout(limit + 10, policy=idle, break_when_any_done=True)
+    assert len(timeout) == limit and not timeout["next", "terminated"].any()
+    timeout_return = timeout["next", "reward"].sum().item()
+    assert timeout_return <= bound
+    if name == "acrobot":
+        assert timeout_return == bound
+    assert task.reached_goal(timeout_return, limit) is False
+
+    goal = env.rollout(limit, policy=_scripted(name, 0, 1.0), break_when_any_done=True)
+    assert goal["next", "terminated"][-1].item() and len(goal) < limit
+    assert task.reached_goal(goal["next", "reward"].sum().item(), len(goal)) is True
+    assert task.reached_goal(bound + 1.0, limit) is True
+    assert get_task("swingup").reached_goal(900.0, 10) is None

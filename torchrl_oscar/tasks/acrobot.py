@@ -87,4 +87,5 @@ ACROBOT = Task(
     clamp_fn=_clamp,
     progress_fn=_progress,
     solved_return=-100.0,  # gymnasium's reward_threshold of Acrobot-v1 (the discrete original)
+    best_return_without_goal=-500.0,  # -1 on each of the 500 steps; -499 if the 500th reaches it
 )

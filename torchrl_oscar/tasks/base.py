@@ -166,6 +166,10 @@ class Task:
         solved_return: the bar for "episodes until solved": the first real episode whose return
             (training or evaluation) reaches it; ``None`` where the task has no such bar.
             Gymnasium's ``reward_threshold`` bars average 100 episodes; ours is one episode.
+        best_return_without_goal: the highest return a real episode that never reaches the goal
+            can have (Acrobot: -1 on each of its 500 steps; MountainCar: 0, since only the goal
+            pays), so that an episode that runs to the step limit and returns more reached the
+            goal on its last step (:meth:`reached_goal`); ``None`` where the reward cannot tell.
 
     Examples:
         >>> from torchrl_oscar.tasks import get_task
@@ -192,6 +196,7 @@ class Task:
     clamp_fn: StateFn | None = None
     progress_fn: StateFn | None = None
     solved_return: float | None = None
+    best_return_without_goal: float | None = None
 
     def __post_init__(self) -> None:
         n = self.obs_dim
@@ -252,6 +257,27 @@ class Task:
         where the task has no ``progress_fn``."""
         self._check(obs, self.obs_dim, "obs")
         return None if self.progress_fn is None else self.progress_fn(obs).to(obs.dtype)
+
+    def reached_goal(self, episode_return: float, length: int) -> bool | None:
+        """Whether a real episode (its return and length, e.g. a ``results.csv`` row) reached
+        the goal: it ended before the step limit (the real task terminates at the goal), or ran
+        to the limit and returned more than ``best_return_without_goal``. ``None`` where the
+        task has no goal state (``progress_fn is None``: Swing-up).
+
+        Examples:
+            >>> from torchrl_oscar.tasks import get_task
+            >>> acrobot = get_task("acrobot")
+            >>> acrobot.reached_goal(-180.0, 181), acrobot.reached_goal(-499.0, 500)
+            (True, True)
+            >>> acrobot.reached_goal(-500.0, 500), get_task("swingup").reached_goal(300.0, 1000)
+            (False, None)
+        """
+        if self.progress_fn is None:
+            return None
+        if length < self.hyperparameters.max_episode_steps:
+            return True
+        bound = self.best_return_without_goal
+        return bound is not None and episode_return > bound
 
     def out_of_limits(self, next_obs: torch.Tensor) -> torch.Tensor:
         """Whether a state leaves the physical limits (paper Table 1) or is not finite.

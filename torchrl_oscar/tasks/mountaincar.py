@@ -82,4 +82,5 @@ MOUNTAINCAR = Task(
     clamp_fn=_clamp,
     progress_fn=_progress,
     solved_return=90.0,  # gymnasium registers MountainCarContinuous-v0 with reward_threshold=90
+    best_return_without_goal=0.0,  # each step costs 0.1 a² >= 0, only the goal step pays +100
 )
