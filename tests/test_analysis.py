@@ -851,6 +851,44 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
         module.table(load_runs([tmp_path]), [(1, 2)], None)
 
 
+def test_seed_scalars_averages_each_seeds_logged_scalars_over_a_block(tmp_path) -> None:
+    module = _example("seed_scalars")
+    oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
+    returns = {0: [-500.0, -200.0, -100.0, -500.0], 1: [-500.0, -300.0, -150.0, -120.0]}
+    alphas = {0: [0.2, 0.1, 0.04, 0.02], 1: [0.2, 0.15, 0.12, 0.1]}
+    for seed, values in returns.items():
+        lengths = acrobot_lengths(values)
+        folder = write_run(tmp_path / f"seed{seed}", values, seed=seed, lengths=lengths, **oscar)
+        # the CSV logger's layouts: <run>/<experiment>/scalars (training), <run>/scalars (docs)
+        scalars = folder / ("acrobot_oscar_seed0" if seed == 0 else "") / "scalars" / "loss"
+        scalars.mkdir(parents=True)
+        steps = np.cumsum(lengths)
+        rows = "".join(f"{s},{a}\n" for s, a in zip(steps, alphas[seed], strict=True))
+        (scalars / "alpha_value.csv").write_text(rows)
+    (tmp_path / "seed0" / "acrobot_oscar_seed0" / "scalars" / "model").mkdir()
+    (tmp_path / "seed0" / "acrobot_oscar_seed0" / "scalars" / "model" / "error.csv").write_text(
+        f"{500 + 201},0.5\n"
+    )
+    runs = load_runs([tmp_path])
+    text = module.table(runs, ["loss/alpha_value", "model/error"], 3, 4)
+    lines = text.split("\n")
+    assert lines[0] == (
+        "| group | seed | mean return 3–4 | episodes without the goal "
+        "| loss/alpha_value | model/error |"
+    )
+    # episodes 3-4 only (by env step): seed 0's alpha 0.04 and 0.02, one -500 episode; its
+    # model/error row was logged in episode 2; seed 1 logged no model/error at all
+    assert lines[2] == "| OSCAR (λ = 1) | 0 | -300 | 1 | 0.03 | — |"
+    assert lines[3] == "| OSCAR (λ = 1) | 1 | -135 | 0 | 0.11 | — |"
+    assert module.table(runs, ["model/error"], 2, 2).split("\n")[2].endswith("| 0.5 |")
+    with pytest.raises(
+        ValueError, match=r"scalar 'loss/nope'; logged: \['loss/alpha_value', 'model/error'\]"
+    ):
+        module.table(runs, ["loss/nope"], 3, 4)
+    with pytest.raises(ValueError, match="the block 3-5 needs 5"):
+        module.table(runs, ["loss/alpha_value"], 3, 5)
+
+
 def test_block_returns_rejects_a_block_that_is_not_first_dash_last() -> None:
     module = _example("block_returns")
     assert module.parse_block("21-40") == (21, 40)
