@@ -18,7 +18,6 @@ docs/img/acrobot_collapse.png``.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from pathlib import Path
 
@@ -42,21 +41,6 @@ DIAGNOSTICS = (
     ("model/one_step_error_ratio", "model error / persistence"),
 )
 WINDOWS = ("before", "after", "last")
-
-
-def scalars_by_episode(run: RunResults, name: str) -> dict[int, float]:
-    """The CSV logger's ``name`` scalar of ``run`` keyed by episode (rows are at env steps)."""
-    folder = run.path / f"{run.metadata.env}_{run.metadata.algo}_seed{run.seed}" / "scalars"
-    path = folder / f"{name}.csv"
-    if not path.is_file():
-        return {}
-    episode_at = {int(row["env_steps"]): int(row["episode"]) for row in run.rows}
-    with path.open(newline="") as f:
-        return {
-            episode_at[int(float(step))]: float(value)
-            for step, value in csv.reader(f)
-            if int(float(step)) in episode_at
-        }
 
 
 def window(run: RunResults, reached_at: int | None, which: str) -> range:
@@ -128,7 +112,7 @@ def main() -> None:
             reached_at = retention(run, args.reach, args.floor).reached_at
             cells = []
             for scalar, _ in DIAGNOSTICS:
-                values = scalars_by_episode(run, scalar)
+                values = run.scalars(scalar)
                 means = [_mean(values, window(run, reached_at, w)) for w in WINDOWS]
                 cells.append(" / ".join("-" if math.isnan(m) else f"{m:.3g}" for m in means))
             print(f"| {name} | {run.seed} | " + " | ".join(cells) + " |")
@@ -141,7 +125,7 @@ def main() -> None:
     for (scalar, label), ax in zip(panels, axes.flat, strict=True):
         for color, (name, runs) in zip(colors, groups.items(), strict=False):
             for i, run in enumerate(runs):
-                values = scalars_by_episode(run, scalar)
+                values = run.scalars(scalar)
                 episodes = sorted(values)
                 ax.plot(
                     episodes,

@@ -3,8 +3,7 @@
 Which seeds of a group differ, and in what: e.g. SAC's temperature α and the model's one-step
 error on the Acrobot seeds that lost the goal (docs/results.md, Fig. 3b). Reads every run
 below the given folders (:func:`~torchrl_oscar.analysis.load_runs`) and each run's CSV-logger
-scalars (``<run>/scalars/<name>.csv`` or ``<run>/<experiment>/scalars/<name>.csv``: rows of
-``env_steps,value``); a scalar's rows belong to the episodes whose env steps they fall in.
+scalars (:meth:`~torchrl_oscar.analysis.RunResults.scalars`, keyed by episode).
 Prints one line per seed: the mean training return over the block, the number of its episodes
 that did not reach the goal (:meth:`~torchrl_oscar.tasks.Task.reached_goal`) and each
 scalar's mean (``—`` where the run logged none in the block).
@@ -16,9 +15,7 @@ Run: ``python examples/seed_scalars.py docs/runs/paper_acrobot/fig3b/lambda0.01_
 from __future__ import annotations
 
 import argparse
-import csv
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
@@ -26,26 +23,9 @@ from torchrl_oscar.analysis import RunResults, load_runs
 from torchrl_oscar.tasks import get_task
 
 
-def scalar_file(run: Path, name: str) -> Path | None:
-    """The CSV of scalar ``name`` (``"loss/alpha_value"``) in ``run``, or ``None``."""
-    for candidate in (run / "scalars" / f"{name}.csv", *run.glob(f"*/scalars/{name}.csv")):
-        if candidate.is_file():
-            return candidate
-    return None
-
-
 def block_scalar(run: RunResults, name: str, first: int, last: int) -> float:
-    """Mean of scalar ``name`` over the rows logged during episodes ``first..last`` (by env
-    step: after episode ``first - 1``'s last step, up to episode ``last``'s); NaN if none."""
-    path = scalar_file(run.path, name)
-    if path is None:
-        return float("nan")
-    steps = {int(row["episode"]): int(row["env_steps"]) for row in run.rows}
-    after, upto = steps.get(first - 1, 0), steps.get(last)
-    if upto is None:
-        return float("nan")
-    with path.open(newline="") as f:
-        values = [float(v) for s, v in csv.reader(f) if after < int(float(s)) <= upto]
+    """Mean of scalar ``name`` over episodes ``first..last``; NaN where it logged none."""
+    values = [v for episode, v in run.scalars(name).items() if first <= episode <= last]
     return float(np.mean(values)) if values else float("nan")
 
 
@@ -54,7 +34,7 @@ def table(runs: Sequence[RunResults], scalars: Sequence[str], first: int, last: 
     if not runs:
         raise ValueError("no runs found")
     for name in scalars:
-        if all(scalar_file(run.path, name) is None for run in runs):
+        if all(run.scalar_file(name) is None for run in runs):
             found = sorted(
                 str(p.relative_to(p.parents[1]).with_suffix(""))
                 for run in runs

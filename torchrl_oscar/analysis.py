@@ -47,6 +47,7 @@ functions that bootstrap, so reading runs and the mean ± std curves do not need
 
 from __future__ import annotations
 
+import csv
 import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
@@ -221,6 +222,30 @@ class RunResults:
     def first(self, episodes: int) -> RunResults:
         """The run cut to its first ``episodes`` episodes (runs compared at one budget)."""
         return replace(self, rows=self.rows[:episodes])
+
+    def scalar_file(self, name: str) -> Path | None:
+        """The CSV logger's file of scalar ``name`` (``"loss/alpha_value"``): in
+        ``<run>/<env>_<algo>_seed<k>/scalars/`` as training writes it, or ``<run>/scalars/``
+        as ``docs/runs/`` keeps it; ``None`` if the run logged no such scalar."""
+        experiment = f"{self.metadata.env}_{self.metadata.algo}_seed{self.seed}"
+        for folder in (self.path / experiment / "scalars", self.path / "scalars"):
+            if (folder / f"{name}.csv").is_file():
+                return folder / f"{name}.csv"
+        return None
+
+    def scalars(self, name: str) -> dict[int, float]:
+        """Scalar ``name`` keyed by episode (the logger writes a row at the env step an
+        episode ended on); ``{}`` if the run logged none."""
+        path = self.scalar_file(name)
+        if path is None:
+            return {}
+        episode_at = {int(row["env_steps"]): int(row["episode"]) for row in self.rows}
+        with path.open(newline="") as f:
+            return {
+                episode_at[int(float(step))]: float(value)
+                for step, value in csv.reader(f)
+                if int(float(step)) in episode_at
+            }
 
 
 def _run_dir(path: Path) -> Path:
