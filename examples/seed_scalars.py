@@ -36,13 +36,13 @@ def table(runs: Sequence[RunResults], scalars: Sequence[str], first: int, last: 
     for name in scalars:
         if all(run.scalar_file(name) is None for run in runs):
             found = sorted(
-                str(p.relative_to(p.parents[1]).with_suffix(""))
-                for run in runs
-                for p in run.path.glob("**/scalars/*/*.csv")
+                {
+                    str(p.relative_to(p.parents[1]).with_suffix(""))
+                    for run in runs
+                    for p in run.path.glob("**/scalars/*/*.csv")
+                }
             )
-            raise ValueError(
-                f"no run logged the scalar {name!r}; logged: {sorted(set(found)) or 'none'}"
-            )
+            raise ValueError(f"no run logged the scalar {name!r}; logged: {found or 'none'}")
     header = ["group", "seed", f"mean return {first}–{last}", "episodes without the goal"]
     lines = ["| " + " | ".join([*header, *scalars]) + " |", "|" + "---|" * (4 + len(scalars))]
     for run in sorted(runs, key=lambda r: (r.key.label, r.metadata.seed)):
