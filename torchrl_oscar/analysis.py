@@ -18,6 +18,15 @@ Scores are raw returns (each comparison is within one env, so nothing is normali
 run is scored at the end of its own budget: groups with different numbers of episodes (the
 table's ``episodes`` column) are compared as they are.
 
+**Grouping by a config key** (``oscar-plot --by KEY``). Runs are grouped by their ``run.json``;
+:func:`config_values` reads any further key from a run's resolved ``config.yaml`` (dotted, e.g.
+``algo.model_env.on_limits``), and :attr:`RunResults.by` carries those values into its
+:class:`GroupKey`, so runs that differ only there are two groups, labelled
+``"OSCAR (λ = 1), algo.model_env.on_limits=truncate"``, compared with each other by
+:func:`contrasts`. A run whose ``config.yaml`` lacks the key is an error naming the key and the
+run's folder (no silent "unset" group: a mistyped key would make one); a key renamed since a
+run was made is read under its old name (:data:`RENAMED_KEYS`).
+
 **Aggregates for few seeds** (Agarwal et al., "Deep Reinforcement Learning at the Edge of the
 Statistical Precipice", NeurIPS 2021, with their library ``rliable``):
 
@@ -48,11 +57,13 @@ functions that bootstrap, so reading runs and the mean ± std curves do not need
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -63,9 +74,12 @@ __all__ = [
     "ALGO_LABELS",
     "BOOTSTRAP_REPS",
     "BOOTSTRAP_SEED",
+    "CONFIG_FILE",
     "CURVE_REPS",
     "ENV_LABELS",
+    "RENAMED_KEYS",
     "SCORES",
+    "ConfigValue",
     "Curve",
     "GroupKey",
     "GroupSummary",
@@ -76,6 +90,9 @@ __all__ = [
     "RunResults",
     "carry_forward_held",
     "commit_counts",
+    "config_values",
+    "contrast_table",
+    "contrasts",
     "final_scores",
     "group_runs",
     "improvement_table",
@@ -108,6 +125,16 @@ CURVE_REPS = 2_000
 #: the bootstrap's seed: the same runs always give the same table
 BOOTSTRAP_SEED = 0
 CONFIDENCE = 0.95
+#: the resolved config a run started with, beside its ``results.csv`` (``--by`` keys)
+CONFIG_FILE = "config.yaml"
+#: config keys renamed since runs were made: ``new key -> (old key, {old value: new value})``
+#: (CHANGELOG, Breaking), so that a run made before the rename groups with the later ones
+RENAMED_KEYS: dict[str, tuple[str, dict[Any, Any]]] = {
+    "algo.model_env.on_limits": (
+        "algo.model_env.limits_terminate",
+        {True: "terminate", False: "truncate"},
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -121,6 +148,8 @@ class GroupKey:
     noise_scale: float = 0.0
     train_ratio: float | None = None
     precision: str = "fp32"
+    #: ``(key, value)`` per ``--by`` key, as :func:`config_values` read them from config.yaml
+    by: tuple[tuple[str, str], ...] = ()
 
     @property
     def noise(self) -> str:
@@ -140,7 +169,8 @@ class GroupKey:
     @property
     def label(self) -> str:
         """Legend label, e.g. ``"OSCAR (λ = 0.1)"``, ``"SAC, laplace noise 0.5"``,
-        ``"DreamerV3 (train ratio 32)"``, ``"OSCAR (λ = 1), bf16"``."""
+        ``"DreamerV3 (train ratio 32)"``, ``"OSCAR (λ = 1), bf16"``, and each ``--by`` key
+        last: ``"OSCAR (λ = 1), algo.model_env.on_limits=truncate"``."""
         name = ALGO_LABELS.get(self.algo, self.algo)
         if self.ball_scale is not None:
             name = f"{name} (λ = {self.ball_scale:g})"
@@ -148,7 +178,9 @@ class GroupKey:
             name = f"{name} (train ratio {self.train_ratio:g})"
         if self.precision != "fp32":
             name = f"{name}, {self.precision}"
-        return f"{name}, {self.noise}" if self.noise else name
+        if self.noise:
+            name = f"{name}, {self.noise}"
+        return ", ".join([name] + [f"{key}={value}" for key, value in self.by])
 
 
 @dataclass(frozen=True)
@@ -162,12 +194,15 @@ class RunResults:
             NaN for an empty cell).
         carried_after: the last episode the run really ran, where the rows after it are
             carried forward (:func:`carry_forward_held`); ``None`` for a run's own rows.
+        by: ``(key, value)`` per config key it is also grouped by (``oscar-plot --by``;
+            :func:`config_values`); ``()`` groups by ``run.json`` alone.
     """
 
     path: Path
     metadata: RunMetadata
     rows: tuple[dict[str, float], ...]
     carried_after: int | None = None
+    by: tuple[tuple[str, str], ...] = ()
 
     @property
     def key(self) -> GroupKey:
@@ -180,6 +215,7 @@ class RunResults:
             float(m.noise_scale),
             None if m.train_ratio is None else float(m.train_ratio),
             m.precision,
+            self.by,
         )
 
     @property
@@ -285,13 +321,147 @@ def load_runs(roots: Iterable[Path | str]) -> list[RunResults]:
     return runs
 
 
-def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
-    """Runs by ``(env, noise, algo, λ, train ratio, precision)``; groups ordered by env, noise
-    (none first, then by family and scale), algorithm (OSCAR, SINDy-SAC, SAC, DreamerV3), λ,
-    train ratio, precision (fp32 first); runs by seed.
+def _read_config(run_dir: Path) -> dict[str, Any]:
+    """``run_dir/config.yaml`` as a nested dict (PyYAML, which OmegaConf writes it with)."""
+    import yaml
+
+    path = run_dir / CONFIG_FILE
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir}: no {CONFIG_FILE} (the resolved config every run writes), so it cannot "
+            "be grouped by a config key"
+        )
+    config = yaml.safe_load(path.read_text())
+    if not isinstance(config, dict):
+        raise ValueError(f"{path}: not a mapping of config keys")
+    return config
+
+
+def _lookup(config: dict[str, Any], key: str) -> tuple[bool, Any, str]:
+    """``(found, value, deepest section found)`` of dotted ``key`` in a nested config."""
+    node: Any = config
+    parts = key.split(".")
+    for i, part in enumerate(parts):
+        if not isinstance(node, dict) or part not in node:
+            return False, node, ".".join(parts[:i])
+        node = node[part]
+    return True, node, key
+
+
+def _config_text(value: Any) -> str:
+    """A config value as a label shows it: YAML's ``true`` / ``null``, numbers by ``:g``
+    (``1`` and ``1.0`` are one value), lists as JSON."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, int | float):
+        return f"{value:g}"
+    if isinstance(value, list):
+        return json.dumps(value)
+    return str(value)
+
+
+@dataclass(frozen=True)
+class ConfigValue:
+    """One config key's value in one run (:func:`config_values`).
+
+    Attributes:
+        key: the dotted key asked for (``algo.model_env.on_limits``).
+        value: its value as labels show it (``"truncate"``, ``"0.05"``, ``"true"``).
+        read_from: the key it was read under: ``key``, or its older name
+            (:data:`RENAMED_KEYS`) in a run made before the rename.
+    """
+
+    key: str
+    value: str
+    read_from: str
+
+
+def config_values(run_dir: Path | str, keys: Sequence[str]) -> list[ConfigValue]:
+    """The values of dotted config ``keys`` in ``run_dir/config.yaml`` (the resolved config
+    the run started with; a resume may change only what ``RESUMABLE_CHANGES`` of
+    :mod:`torchrl_oscar.training.checkpointing` lists, so for those keys this is the start's).
+    A key renamed since the run was made is read under its old name (:data:`RENAMED_KEYS`).
 
     Raises:
-        ValueError: two runs of one group have the same seed (the same run copied twice?).
+        FileNotFoundError: the run has no ``config.yaml``.
+        ValueError: a key is neither in the config nor, renamed, under its old name (the
+            message names the key, the run folder and the keys of the deepest section found),
+            or names a section of the config rather than a value.
+
+    Examples:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> _ = (run / CONFIG_FILE).write_text("algo:\\n  sac:\\n    tau: 0.05\\n")
+        >>> [(v.key, v.value) for v in config_values(run, ["algo.sac.tau"])]
+        [('algo.sac.tau', '0.05')]
+    """
+    run_dir = Path(run_dir)
+    config = _read_config(run_dir)
+    result = []
+    for key in keys:
+        found, value, section = _lookup(config, key)
+        read_from = key
+        if not found and key in RENAMED_KEYS:
+            old_key, old_values = RENAMED_KEYS[key]
+            old_found, old_value, _ = _lookup(config, old_key)
+            if old_found and old_value in old_values:
+                found, value, read_from = True, old_values[old_value], old_key
+        if not found:
+            where = f"its section {section!r}" if section else "its top level"
+            has = ", ".join(sorted(value)) if isinstance(value, dict) else "no keys"
+            raise ValueError(
+                f"config key {key!r} is not in {run_dir / CONFIG_FILE} ({where} has: {has})"
+            )
+        if isinstance(value, dict):
+            raise ValueError(
+                f"config key {key!r} in {run_dir / CONFIG_FILE} is a section "
+                f"(keys: {', '.join(sorted(value))}), not a value"
+            )
+        result.append(ConfigValue(key, _config_text(value), read_from))
+    return result
+
+
+def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for name, value in config.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{name}."))
+        else:
+            flat[f"{prefix}{name}"] = value
+    return flat
+
+
+def _differing_keys(run_dirs: Sequence[Path]) -> list[str]:
+    """The config keys (``run_dir`` aside) whose values differ between the runs' config.yaml;
+    ``[]`` if a run has none."""
+    try:
+        configs = [_flat(_read_config(d)) for d in run_dirs]
+    except (FileNotFoundError, ValueError):
+        return []
+    keys = sorted(set().union(*configs) - {"run_dir"})
+    return [k for k in keys if len({json.dumps(c.get(k), default=str) for c in configs}) > 1]
+
+
+def _value_rank(value: str) -> tuple:
+    """Numbers in numeric order, before other values in text order."""
+    try:
+        return (0, float(value), "")
+    except ValueError:
+        return (1, 0.0, value)
+
+
+def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
+    """Runs by ``(env, noise, algo, λ, train ratio, precision)`` and the ``--by`` values
+    (:attr:`RunResults.by`); groups ordered by env, noise (none first, then by family and
+    scale), algorithm (OSCAR, SINDy-SAC, SAC, DreamerV3), λ, train ratio, precision (fp32
+    first), then the ``--by`` values (numbers in numeric order); runs by seed.
+
+    Raises:
+        ValueError: two runs of one group have the same seed (the same run copied twice, or
+            runs that differ in a config key: the message names the keys where their
+            ``config.yaml`` differ, to group them apart by).
     """
     groups: dict[GroupKey, list[RunResults]] = defaultdict(list)
     for run in runs:
@@ -315,6 +485,7 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
             ratio,
             low,
             key.precision,
+            tuple((name, _value_rank(value)) for name, value in key.by),
         )
 
     result = {}
@@ -322,8 +493,21 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
         seeds = [r.seed for r in groups[key]]
         duplicated = sorted({s for s in seeds if seeds.count(s) > 1})
         if duplicated:
-            paths = [str(r.path) for r in groups[key] if r.seed in duplicated]
-            raise ValueError(f"{key.label} on {key.env}: seeds {duplicated} twice: {paths}")
+            twins = [r for r in groups[key] if r.seed in duplicated]
+            paths = [str(r.path) for r in twins]
+            hint = ""
+            differing = sorted(
+                set().union(
+                    *(_differing_keys([r.path for r in twins if r.seed == s]) for s in duplicated)
+                )
+            )
+            if differing:
+                listed = ", ".join(differing[:8]) + (", ..." if len(differing) > 8 else "")
+                hint = (
+                    f"; their {CONFIG_FILE} differ in {listed}: group them apart with "
+                    f"oscar-plot --by {differing[0]}"
+                )
+            raise ValueError(f"{key.label} on {key.env}: seeds {duplicated} twice: {paths}{hint}")
         result[key] = sorted(groups[key], key=lambda r: r.seed)
     return result
 
@@ -833,20 +1017,54 @@ def improvements(
         for other, other_runs in groups.items():
             if other.figure != key.figure or other.algo == OSCAR:
                 continue
-            budget = min(run.episodes for run in [*runs, *other_runs])
-            ours = [run.first(budget) for run in runs]
-            theirs = [run.first(budget) for run in other_runs]
-            per_score = {
-                score: probability_of_improvement(
-                    final_scores(ours, column),
-                    final_scores(theirs, column),
-                    reps=reps,
-                    seed=seed,
+            result.append(_compare(key, runs, other, other_runs, reps=reps, seed=seed))
+    return result
+
+
+def _compare(
+    key: GroupKey,
+    runs: Sequence[RunResults],
+    other: GroupKey,
+    other_runs: Sequence[RunResults],
+    *,
+    reps: int,
+    seed: int,
+) -> Improvement:
+    """``P(key > other)`` per score, both groups cut to the fewer episodes."""
+    budget = min(run.episodes for run in [*runs, *other_runs])
+    ours = [run.first(budget) for run in runs]
+    theirs = [run.first(budget) for run in other_runs]
+    per_score = {
+        score: probability_of_improvement(
+            final_scores(ours, column),
+            final_scores(theirs, column),
+            reps=reps,
+            seed=seed,
+        )
+        for score, (column, _) in SCORES.items()
+    }
+    return Improvement(key, other, (len(runs), len(other_runs)), budget, **per_score)
+
+
+def contrasts(
+    groups: dict[GroupKey, list[RunResults]],
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> list[Improvement]:
+    """``P(X > Y)`` for every two groups that differ only in their ``--by`` values (the same
+    env, noise, algorithm, λ, train ratio and precision: an ablation over a config key), ``X``
+    the earlier of the two in ``groups``' order (an :class:`Improvement` whose ``oscar`` is
+    ``X`` and ``baseline`` is ``Y``), both cut to the fewer episodes as in
+    :func:`improvements`; ``[]`` without ``--by``."""
+    keys = list(groups)
+    result = []
+    for i, key in enumerate(keys):
+        for other in keys[i + 1 :]:
+            if key.by and other.by != key.by and replace(key, by=()) == replace(other, by=()):
+                result.append(
+                    _compare(key, groups[key], other, groups[other], reps=reps, seed=seed)
                 )
-                for score, (column, _) in SCORES.items()
-            }
-            seeds = (len(runs), len(other_runs))
-            result.append(Improvement(key, other, seeds, budget, **per_score))
     return result
 
 
@@ -857,6 +1075,26 @@ def improvement_table(comparisons: Sequence[Improvement]) -> str:
         return ""
     header = ["env", "comparison", "seeds", "episodes (both groups cut to)"]
     header += [f"P(OSCAR > baseline), {name} [95% CI]" for _, name in SCORES.values()]
+    rows = [
+        [
+            ENV_LABELS.get(c.oscar.env, c.oscar.env),
+            f"{c.oscar.label} > {c.baseline.label}",
+            f"{c.seeds[0]} vs {c.seeds[1]}",
+            str(c.episodes),
+            *(getattr(c, score).format(2) for score in SCORES),
+        ]
+        for c in comparisons
+    ]
+    return _markdown(header, rows)
+
+
+def contrast_table(comparisons: Sequence[Improvement]) -> str:
+    """A Markdown table of :func:`contrasts`, one line per pair: ``P(X > Y)`` [95 % CI] for each
+    score (:data:`SCORES`); empty text if there is nothing to compare."""
+    if not comparisons:
+        return ""
+    header = ["env", "comparison X > Y", "seeds", "episodes (both groups cut to)"]
+    header += [f"P(X > Y), {name} [95% CI]" for _, name in SCORES.values()]
     rows = [
         [
             ENV_LABELS.get(c.oscar.env, c.oscar.env),

@@ -4,6 +4,7 @@ Examples::
 
     oscar-plot multirun/fig2a_mountaincar_curves           # -> multirun/.../mountaincar.png
     oscar-plot multirun/fig2b_mountaincar_lambda --out docs/img/fig2b --table docs/fig2b.md
+    oscar-plot docs/runs/on_limits_acrobot --by algo.model_env.on_limits --out docs/img/on_limits
 
 Reads every run (``results.csv`` + ``run.json``) below the given folders, groups the runs by
 their ``run.json`` (env, transition noise, algorithm, λ) and writes two PNGs per environment
@@ -17,6 +18,14 @@ the shorter group's episodes), and the commits that wrote the runs. Each env's s
 is its runs' ``run.json`` ``solved_return``.
 A seed that stopped after holding the goal (``stop_when_held``) is carried forward at its held
 level to its group's length, dashed, and the table's ``episodes`` cell says how many were.
+
+``--by KEY`` (repeatable) also groups the runs by a key of each run's resolved ``config.yaml``
+(``algo.sac.tau``, ``algo.model_env.on_limits``, ``algo.sampler.null_space``, ...): runs that
+differ there are separate groups, labelled with it (``OSCAR (λ = 1),
+algo.model_env.on_limits=truncate``), drawn in their env's figure, and each two groups that
+differ only in those keys get ``P(X > Y)`` in a third table. A run whose config lacks the key is
+an error naming the key and the run's folder. Without ``--by`` the grouping and the output are
+as before.
 """
 
 from __future__ import annotations
@@ -24,7 +33,7 @@ from __future__ import annotations
 import argparse
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from torchrl_oscar.analysis import (
@@ -37,6 +46,9 @@ from torchrl_oscar.analysis import (
     RunResults,
     carry_forward_held,
     commit_counts,
+    config_values,
+    contrast_table,
+    contrasts,
     group_runs,
     improvement_table,
     improvements,
@@ -55,8 +67,13 @@ def _title(keys: Sequence[GroupKey]) -> str:
     if keys[0].noise:
         env_label += f" ({keys[0].noise})"
     algos = list(dict.fromkeys(k.algo for k in keys))
-    if len(algos) == 1 and len(keys) > 1:  # one algorithm, several λ: an ablation
-        return f"{ALGO_LABELS.get(algos[0], algos[0])} on {env_label}: ball scale λ"
+    if len(algos) == 1 and len(keys) > 1:  # one algorithm, several λ (or --by values)
+        names = list(dict.fromkeys(name for k in keys for name, _ in k.by))
+        varying = [n for n in names if len({dict(k.by).get(n) for k in keys}) > 1]
+        what = "ball scale λ"
+        if varying and len({k.ball_scale for k in keys}) == 1:
+            what = ", ".join(varying)
+        return f"{ALGO_LABELS.get(algos[0], algos[0])} on {env_label}: {what}"
     return f"{env_label}: " + " vs ".join(ALGO_LABELS.get(a, a) for a in algos)
 
 
@@ -71,17 +88,24 @@ class SweepPlots:
         improvement_table: the Markdown table of ``P(OSCAR > baseline)`` per env ("" if no
             env has both).
         runs: the runs read.
+        contrast_table: the Markdown table of ``P(X > Y)`` between groups that differ only in
+            their ``--by`` values (:func:`~torchrl_oscar.analysis.contrasts`; "" without).
+        notes: what the reader should know about how the runs were read (a ``--by`` key read
+            under its older name).
     """
 
     pngs: list[Path]
     table: str
     improvement_table: str
     runs: list[RunResults]
+    contrast_table: str = ""
+    notes: tuple[str, ...] = ()
 
     @property
     def markdown(self) -> str:
-        """Both tables, as ``--table`` writes them."""
-        return "\n\n".join(t for t in (self.table, self.improvement_table) if t) + "\n"
+        """The tables, as ``--table`` writes them."""
+        tables = (self.table, self.improvement_table, self.contrast_table)
+        return "\n\n".join(t for t in tables if t) + "\n"
 
 
 def plot_sweep(
@@ -92,6 +116,7 @@ def plot_sweep(
     curve_reps: int = CURVE_REPS,
     seed: int = BOOTSTRAP_SEED,
     episodes: int | None = None,
+    by: Sequence[str] = (),
 ) -> SweepPlots:
     """Write ``<out_dir>/<env>.png`` and ``<out_dir>/<env>_iqm.png`` for every env below
     ``roots`` and build the tables (``reps`` / ``curve_reps`` bootstrap resamples for the
@@ -99,14 +124,17 @@ def plot_sweep(
     ``episodes`` episodes (runs of different lengths compared at one budget). A seed that
     stopped after holding the goal (``stop_when_held``) is carried forward to its group's
     length (or ``episodes``) at its held level, dashed in the plots and counted in the table
-    (:func:`~torchrl_oscar.analysis.carry_forward_held`).
+    (:func:`~torchrl_oscar.analysis.carry_forward_held`). ``by``: config keys (dotted, read
+    from each run's ``config.yaml``) to group by as well (:func:`_label_by`).
 
     Raises:
-        FileNotFoundError: see :func:`~torchrl_oscar.analysis.load_runs`.
-        ValueError: malformed metadata, a seed twice in a group, or runs of one env with
-            different solving bars.
+        FileNotFoundError: see :func:`~torchrl_oscar.analysis.load_runs`; a run without a
+            ``config.yaml`` while grouping ``by`` keys.
+        ValueError: malformed metadata, a seed twice in a group, runs of one env with
+            different solving bars, or a ``by`` key missing from a run's config.
     """
     runs = load_runs(roots)
+    runs, notes = _label_by(runs, by)
     if episodes is not None:
         runs = [run.first(episodes) for run in runs]
     groups = {
@@ -140,7 +168,38 @@ def plot_sweep(
         table=summary_table(groups, bars, reps=reps, seed=seed),
         improvement_table=improvement_table(improvements(groups, reps=reps, seed=seed)),
         runs=runs,
+        contrast_table=contrast_table(contrasts(groups, reps=reps, seed=seed)),
+        notes=notes,
     )
+
+
+def _label_by(
+    runs: list[RunResults], by: Sequence[str]
+) -> tuple[list[RunResults], tuple[str, ...]]:
+    """The runs with their ``by`` values set (:func:`~torchrl_oscar.analysis.config_values`),
+    and a note per key read under its older name.
+
+    Raises:
+        ValueError: a key given twice, or see :func:`~torchrl_oscar.analysis.config_values`.
+    """
+    if not by:
+        return runs, ()
+    twice = sorted({k for k in by if list(by).count(k) > 1})
+    if twice:
+        raise ValueError(f"--by {', '.join(twice)} given more than once")
+    labelled, renamed = [], defaultdict(int)
+    for run in runs:
+        values = config_values(run.path, by)
+        for value in values:
+            if value.read_from != value.key:
+                renamed[(value.key, value.read_from)] += 1
+        labelled.append(replace(run, by=tuple((v.key, v.value) for v in values)))
+    notes = tuple(
+        f"{key} read from the older key {old} in {n} run{'s' if n > 1 else ''} "
+        f"(renamed; torchrl_oscar.analysis.RENAMED_KEYS)"
+        for (key, old), n in renamed.items()
+    )
+    return labelled, notes
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -170,6 +229,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--episodes", type=int, help="use only each run's first N episodes (default: all)"
     )
+    parser.add_argument(
+        "--by",
+        action="append",
+        default=[],
+        metavar="KEY",
+        help="also group by this key of each run's config.yaml (dotted, e.g. "
+        "algo.model_env.on_limits); repeatable",
+    )
     args = parser.parse_args(argv)
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, not {args.reps}")
@@ -184,6 +251,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             curve_reps=min(args.reps, CURVE_REPS),
             seed=args.seed,
             episodes=args.episodes,
+            by=args.by,
         )
     except (FileNotFoundError, ValueError) as error:
         parser.error(str(error))
@@ -194,6 +262,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     if plots.improvement_table:
         print("\nProbability of improvement (a random OSCAR seed beats a random baseline seed):\n")
         print(plots.improvement_table)
+    if plots.contrast_table:
+        keys = ", ".join(args.by)
+        print(f"\nProbability that X beats Y (groups that differ only in --by {keys}):\n")
+        print(plots.contrast_table)
+    for note in plots.notes:
+        print(f"\nnote: {note}")
     commits = commit_counts(plots.runs)
     listed = ", ".join(f"{c} ({n} run{'s' if n > 1 else ''})" for c, n in commits.items())
     print(f"\n{len(plots.runs)} runs; commits (run.json, resumes included): {listed}")
