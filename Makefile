@@ -10,7 +10,7 @@ RUN_EPISODES ?= 10
 # xdist_group, which --dist loadgroup keeps on one worker); 0 runs the suite in this process.
 TEST_WORKERS ?= 2
 
-.PHONY: venv run example test test-slow bench lint format clean
+.PHONY: venv run example test test-fast test-slow bench lint format clean
 
 venv: $(STAMP)
 
@@ -30,6 +30,11 @@ example: venv
 
 test: venv
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=15
+
+# The unit tier: `make test` without the tests marked integration (they train, start processes
+# or build a wheel); the tiers are declared in pyproject.toml.
+test-fast: venv
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m "not slow and not integration"
 
 test-slow: venv
 	$(PY) -m pytest -q -m slow

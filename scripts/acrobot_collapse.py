@@ -11,7 +11,7 @@ seed it prints
 
 and draws the evaluation returns and those diagnostics per episode, one line per seed.
 
-Run: ``python examples/acrobot_collapse.py baseline=/work/runs15/baseline fix=... --out
+Run: ``python scripts/acrobot_collapse.py baseline=/work/runs15/baseline fix=... --out
 docs/img/acrobot_collapse.png``.
 """
 

@@ -19,7 +19,7 @@ With ``--baggings`` it also refits E-SINDy on the newest snapshot's data with fr
 bags (pysindy's draws) and fresh Poisson bags, against the run's own model (Poisson bags kept
 between fits since the first episode), and reports E-SINDy's own error and recall for each.
 
-Run: ``python examples/acrobot_model_drift.py /work/runs15/snap/baseline/seed0 --config
+Run: ``python scripts/acrobot_model_drift.py /work/runs15/snap/baseline/seed0 --config
 /work/runs15/baseline/seed0/config.yaml``.
 """
 

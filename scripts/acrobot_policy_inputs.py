@@ -11,7 +11,7 @@ model env does): a policy that keeps its model return while its real return fall
 exploiting the model's errors. And it reports how far the sampled models lie from the centre,
 ``‖W − Ŵ‖`` against ``‖Ŵ‖``.
 
-Run: ``python examples/acrobot_policy_inputs.py /work/runs15/snap/baseline/seed1 --config
+Run: ``python scripts/acrobot_policy_inputs.py /work/runs15/snap/baseline/seed1 --config
 /work/runs15/baseline/seed1/config.yaml``.
 """
 

@@ -10,7 +10,7 @@ seed of each other group on that block mean (bootstrap 95 % CI). A group whose s
 all run the whole block shows ``—``. Unlike a final return, a block mean shows learning that
 came earlier or was lost later.
 
-Run: ``python examples/block_returns.py docs/runs/paper_acrobot/fig1b --blocks 1-20 21-40
+Run: ``python scripts/block_returns.py docs/runs/paper_acrobot/fig1b --blocks 1-20 21-40
 --reference "OSCAR (λ = 1)"``.
 """
 

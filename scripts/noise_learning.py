@@ -11,7 +11,7 @@ group_runs`) and prints, per group and over its first ``--episodes`` real episod
 - the mean training return of the last 10 episodes (mean ± std across seeds) and the fraction
   of those episodes that reached the goal.
 
-Run: ``python examples/noise_learning.py docs/runs/noise_acrobot docs/runs/acrobot_collapse/
+Run: ``python scripts/noise_learning.py docs/runs/noise_acrobot docs/runs/acrobot_collapse/
 tau05_nulldrop docs/runs/fig1b_acrobot_curves --episodes 40 --bar acrobot=-150``.
 """
 

@@ -9,7 +9,7 @@ scale), the return and the goal rate of
 - ``random``: actions uniform in ``[-1, 1]`` (the warm-up policy of every algorithm here).
 
 The scales are those of the learning runs (``conf/experiment/noise_<task>.yaml``) and the ones
-around them (:data:`SCALES`). Run: ``python examples/noise_policies.py [--episodes 10]``; it
+around them (:data:`SCALES`). Run: ``python scripts/noise_policies.py [--episodes 10]``; it
 prints the Markdown table of ``docs/noise.md``. One env per cell: reset seed 0, noise seed 0.
 """
 

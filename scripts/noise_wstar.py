@@ -15,7 +15,7 @@ is known exactly (:func:`w_star`). On random-policy episodes under each noise fa
   learner, radius ``σ_i² β(δ, ρ_i/σ_i²) + α‖W*_i‖²`` per row (δ = 0.1, ``ρ_i`` the learner's
   realised excess loss, ``σ_i`` the noise std) — whether it covers ``W*``.
 
-Run: ``python examples/noise_wstar.py [--reps 20] [--out docs/img/noise_wstar.png]``; it prints
+Run: ``python scripts/noise_wstar.py [--reps 20] [--out docs/img/noise_wstar.png]``; it prints
 the Markdown table of ``docs/noise.md``.
 """
 

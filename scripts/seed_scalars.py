@@ -8,7 +8,7 @@ Prints one line per seed: the mean training return over the block, the number of
 that did not reach the goal (:meth:`~torchrl_oscar.tasks.Task.reached_goal`) and each
 scalar's mean (``—`` where the run logged none in the block).
 
-Run: ``python examples/seed_scalars.py docs/runs/paper_acrobot/fig3b/lambda0.01_seeds5-9
+Run: ``python scripts/seed_scalars.py docs/runs/paper_acrobot/fig3b/lambda0.01_seeds5-9
 --episodes 191 200 --scalars loss/alpha_value model/one_step_error_ratio``.
 """
 

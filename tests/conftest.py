@@ -1,4 +1,14 @@
-"""Shared fixtures: real transitions from real environments (no fakes)."""
+"""Shared fixtures: real transitions from real environments (no fakes).
+
+The suite has three tiers (markers registered in ``pyproject.toml``):
+
+- unit (no marker): one component or one config at a time; ``make test-fast``;
+- ``integration``: trains (``run``, the CLI, a sweep), starts processes (subprocesses, W&B's
+  service, Ray), builds or installs the wheel, ``torch.compile``s, or runs a whole report
+  (``oscar-plot``, a report script's bootstrap table) or an example; ``make test`` runs it with
+  the unit tier;
+- ``slow``: learning runs; ``make test-slow`` only.
+"""
 
 from __future__ import annotations
 

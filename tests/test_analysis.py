@@ -320,6 +320,7 @@ def test_a_seed_that_held_the_goal_is_carried_forward_at_its_held_level(tmp_path
     assert carry_forward_held(carried) == carried  # carrying twice changes nothing
 
 
+@pytest.mark.integration
 def test_oscar_plot_carries_held_seeds_dashed_and_says_so_unless_cut_before_the_stop(
     tmp_path, capsys
 ) -> None:
@@ -485,6 +486,7 @@ def test_improvements_score_groups_of_different_lengths_at_the_shorter_budget(tm
     assert at_one.episodes == 1 and at_one.final_return.point == pytest.approx(0.5)
 
 
+@pytest.mark.integration
 def test_runs_under_different_noise_are_different_groups_compared_only_within_their_noise(
     tmp_path, capsys
 ) -> None:
@@ -700,6 +702,7 @@ def test_single_run_figures_draw_the_runs_returns(tmp_path) -> None:
 # --------------------------------------------------------------------------- oscar-plot
 
 
+@pytest.mark.integration
 def test_oscar_plot_writes_both_figures_the_tables_and_the_commits(tmp_path, capsys) -> None:
     sweep = tmp_path / "sweep"
     oscar = [90.0, 92.0, 95.0, -80.0]
@@ -770,10 +773,10 @@ def test_retention_after_first_reaching_the_bar(tmp_path, evals, reached_at, wor
         retention(run, reach=-250, floor=-150)
 
 
-def _example(name: str):
-    """An ``examples/`` script loaded as a module."""
+def _script(name: str):
+    """A ``scripts/`` report script loaded as a module."""
     spec = importlib.util.spec_from_file_location(
-        f"{name}_example", Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+        f"{name}_script", Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
     )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -786,7 +789,7 @@ def acrobot_lengths(returns: list[float]) -> list[int]:
 
 
 def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -> None:
-    module = _example("noise_learning")
+    module = _script("noise_learning")
     noise = ("student_t", 0.1)
     a, b = [-500.0, -300.0, -140.0], [-500.0, -499.0, -201.0]  # -499: a goal on the 500th step
     write_run(tmp_path / "a", a, env="acrobot", seed=0, noise=noise, lengths=acrobot_lengths(a))
@@ -814,8 +817,9 @@ def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -
     assert swing.split("\n")[2].endswith("| — (bar 800) | — | 15 | — |")
 
 
+@pytest.mark.integration
 def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tmp_path) -> None:
-    module = _example("block_returns")
+    module = _script("block_returns")
     oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
     runs = {
         "o0": [-500.0, -300.0, -200.0, -100.0],
@@ -852,7 +856,7 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
 
 
 def test_seed_scalars_averages_each_seeds_logged_scalars_over_a_block(tmp_path) -> None:
-    module = _example("seed_scalars")
+    module = _script("seed_scalars")
     oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
     returns = {0: [-500.0, -200.0, -100.0, -500.0], 1: [-500.0, -300.0, -150.0, -120.0]}
     alphas = {0: [0.2, 0.1, 0.04, 0.02], 1: [0.2, 0.15, 0.12, 0.1]}
@@ -890,7 +894,7 @@ def test_seed_scalars_averages_each_seeds_logged_scalars_over_a_block(tmp_path) 
 
 
 def test_block_returns_rejects_a_block_that_is_not_first_dash_last() -> None:
-    module = _example("block_returns")
+    module = _script("block_returns")
     assert module.parse_block("21-40") == (21, 40)
     for bad in ["40-21", "0-3", "a-b", "21"]:
         with pytest.raises(Exception, match=f"block '{bad}'"):

@@ -1,4 +1,4 @@
-"""Every env x algo x logger composes and instantiates; the paper's settings are the defaults."""
+"""Every env x algo x logger composes and instantiates; the paper's files set the defaults."""
 
 from __future__ import annotations
 
@@ -8,28 +8,24 @@ import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
-from torchrl_oscar import get_task
+from torchrl_oscar import get_task, make_env
 from torchrl_oscar.agents.dreamer import DreamerV3Settings, make_dreamer_v3
+from torchrl_oscar.tasks import TASK_NAMES
 from torchrl_oscar.training import CONF_DIR, ConfigError, compose, validate
-from torchrl_oscar.training.factories import make_components
+from torchrl_oscar.training.factories import make_components, make_task
 from torchrl_oscar.training.loggers import make_logger
 
 ENVS = sorted(p.stem for p in (CONF_DIR / "env").glob("*.yaml"))
 ALGOS = sorted(p.stem for p in (CONF_DIR / "algo").glob("*.yaml"))
 LOGGERS = sorted(p.stem for p in (CONF_DIR / "logger").glob("*.yaml"))
-
-
-def test_the_groups_hold_the_documented_options() -> None:
-    assert ENVS == ["acrobot", "mountaincar", "swingup"]
-    assert ALGOS == ["dreamerv3", "oscar", "sac", "sindy_sac"]
-    assert LOGGERS == ["csv", "none", "tensorboard", "wandb"]
+PAPER_FILES = sorted((CONF_DIR / "paper").glob("*.yaml"))
 
 
 @pytest.mark.parametrize(("env", "algo"), list(itertools.product(ENVS, ALGOS)))
 def test_every_env_and_algo_composes_validates_and_instantiates(env, algo, tmp_path) -> None:
     cfg = compose([f"env={env}", f"algo={algo}", f"run_dir={tmp_path}"])
     validate(cfg)
-    task = get_task(env)
+    task = make_task(cfg)  # the env config's task (_target_), paper's or not
     if algo == "dreamerv3":  # its own loop and agent (tests/test_dreamer.py)
         settings = DreamerV3Settings(**OmegaConf.to_container(cfg.algo.dreamer))
         agent = make_dreamer_v3(task.obs_dim, task.action_dim, settings)
@@ -45,7 +41,14 @@ def test_every_env_and_algo_composes_validates_and_instantiates(env, algo, tmp_p
         assert first.in_features == p + p * d
 
 
-@pytest.mark.parametrize(("env", "algo", "logger"), list(itertools.product(ENVS, ALGOS, LOGGERS)))
+# W&B's logger starts W&B's service process: those cases are in the integration tier
+RUNS = [
+    pytest.param(*case, marks=[pytest.mark.integration] if case[2] == "wandb" else [])
+    for case in itertools.product(ENVS, ALGOS, LOGGERS)
+]
+
+
+@pytest.mark.parametrize(("env", "algo", "logger"), RUNS)
 def test_every_logger_instantiates_for_every_run(env, algo, logger, tmp_path) -> None:
     cfg = compose([f"env={env}", f"algo={algo}", f"logger={logger}", f"run_dir={tmp_path}"])
     validate(cfg)
@@ -61,33 +64,43 @@ def test_every_logger_instantiates_for_every_run(env, algo, logger, tmp_path) ->
         instance.experiment.close()
 
 
-@pytest.mark.parametrize(
-    ("env", "algo", "scale", "batch", "nm", "critic_lr", "fixed_alpha", "episodes"),
-    [
-        ("mountaincar", "oscar", 0.1, 512, 5000, 1e-3, False, 100),
-        ("acrobot", "oscar", 1.0, 256, None, 3e-4, False, 200),
-        ("swingup", "oscar", 0.01, 256, 4000, 1e-3, True, 300),
-    ],
-)
-def test_the_paper_settings_are_the_defaults(
-    env, algo, scale, batch, nm, critic_lr, fixed_alpha, episodes
-) -> None:
-    cfg = compose([f"env={env}", f"algo={algo}"])
-    assert cfg.algo.ball.scale == scale and cfg.algo.imagined_batch == batch
-    assert cfg.algo.imagined_steps == nm and cfg.episodes == episodes
-    assert cfg.algo.sac.critic_lr == critic_lr and cfg.algo.sac.fixed_alpha is fixed_alpha
-    assert cfg.algo.sac.actor_lr == 3e-4 and cfg.algo.sac.gamma == 0.99
-    assert cfg.algo.ball.ridge == 1e-3 and cfg.algo.sindy.n_models == 20
-    assert cfg.env.max_steps == get_task(env).hyperparameters.max_episode_steps
-    if env == "acrobot":
-        assert cfg.algo.imagined_steps_per_real_step == 0.5
-    # the two documented deviations that stop the Acrobot collapse (docs/acrobot.md)
-    assert cfg.algo.sac.tau == (0.05 if env == "acrobot" else 0.005)
-    assert cfg.algo.sampler.null_space == ("drop" if env == "acrobot" else "keep")
-    # imagination clips like the real simulator where it has clipping (MountainCar's wall)
-    assert cfg.algo.model_env.clamp_physics is (env == "mountaincar")
-    if fixed_alpha:
-        assert cfg.algo.sac.alpha_init == 0.2
+def leaves(node, prefix: str = "") -> dict[str, object]:
+    """A config's leaf values by dotted key (interpolations unresolved)."""
+    out: dict[str, object] = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(leaves(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+@pytest.mark.parametrize("path", PAPER_FILES, ids=[p.stem for p in PAPER_FILES])
+def test_the_paper_file_of_env_and_algo_sets_the_defaults_and_the_command_line_wins(path) -> None:
+    """``conf/paper/<env>_<algo>.yaml`` is applied after the env and algo groups, so a plain
+    ``env=E algo=A`` run has every value it sets, and a command-line override beats it."""
+    paper = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    chosen = paper.pop("paper_settings")
+    assert path.stem == f"{chosen['env']}_{chosen['algo']}"
+    settings = leaves(paper)
+    assert settings, f"{path.name} sets nothing"
+    cfg = compose([f"env={chosen['env']}", f"algo={chosen['algo']}"])
+    for key, value in settings.items():
+        assert OmegaConf.select(cfg, key) == value, key
+    numbers = {k: v for k, v in settings.items() if type(v) in (int, float)}  # no bools
+    key, value = next(iter(numbers.items()))
+    other = 2 * value if value else 1
+    overridden = compose([f"env={chosen['env']}", f"algo={chosen['algo']}", f"{key}={other}"])
+    assert OmegaConf.select(overridden, key) == other
+
+
+@pytest.mark.parametrize("env", ENVS)
+def test_the_env_config_runs_the_tasks_episode_length(env) -> None:
+    """The configured episode cap is the task's own default (``make_env``'s for the paper's)."""
+    cfg = compose([f"env={env}"])
+    assert cfg.env.max_steps == make_task(cfg).max_episode_steps
+    if env in TASK_NAMES:
+        assert cfg.env.max_steps == make_env(cfg.env.name, seed=0).max_steps
 
 
 def test_the_stable_keys_exist_and_are_overridable() -> None:
@@ -113,6 +126,7 @@ def test_the_stable_keys_exist_and_are_overridable() -> None:
     assert cfg.hydra.job.chdir in (None, False)
 
 
+@pytest.mark.integration  # trains one episode
 def test_swappable_components_are_targets(tmp_path) -> None:
     """A user's own library and sampler, named by dotted path, are what a run trains with:
     SINDy's equations are written in the library's feature names and the sampler drew the

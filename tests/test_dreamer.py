@@ -144,6 +144,7 @@ def test_acting_carries_the_filtered_latent_and_clips_the_action_in_the_env() ->
     assert td["action"].abs().max() < 1  # the mode is tanh(mean)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize(
     ("task", "obs_dim", "max_steps"), [("mountaincar", 2, 200), ("acrobot", 6, 200)]
 )
@@ -206,6 +207,7 @@ def test_updates_move_the_world_model_actor_and_critic_and_the_slow_critic_follo
         torch.testing.assert_close(slow_new, 0.98 * slow_old + 0.02 * critic.detach())
 
 
+@pytest.mark.integration
 def test_a_restored_agent_continues_exactly() -> None:
     """Two updates after a restore equal the original's: the second one depends on the
     optimiser's moments and step count, the return normalisation and the slow critic."""
@@ -300,6 +302,7 @@ def test_bad_dreamer_values_fail_before_training_naming_the_key(override, messag
         validate(compose(["algo=dreamerv3", override]))
 
 
+@pytest.mark.integration
 def test_a_dreamer_run_writes_what_every_run_writes_and_learns_from_its_replay(tmp_path) -> None:
     cfg = compose([*TINY_DREAMER, "env=mountaincar", "episodes=3", f"run_dir={tmp_path}"])
     summary = run(cfg)
@@ -320,6 +323,7 @@ def test_a_dreamer_run_writes_what_every_run_writes_and_learns_from_its_replay(t
     assert summary.last_metrics["dreamer/return_scale"] >= 1.0  # max(1, P95 - P5)
 
 
+@pytest.mark.integration
 def test_a_resumed_dreamer_run_continues_exactly(tmp_path) -> None:
     common = [*TINY_DREAMER, "env=acrobot", "algo.eval_every=2"]
     run(compose([*common, "episodes=3", f"run_dir={tmp_path / 'whole'}"]))
@@ -331,6 +335,7 @@ def test_a_resumed_dreamer_run_continues_exactly(tmp_path) -> None:
     assert [{k: v for k, v in row.items() if k != "wall_s"} for row in split] == strip
 
 
+@pytest.mark.integration
 def test_a_dreamer_run_that_holds_the_bar_stops_and_records_it(tmp_path) -> None:
     overrides = [*TINY_DREAMER, "env=acrobot", "env.max_steps=40", f"run_dir={tmp_path}"]
     held = ["stop_when_held=1", "held_return=-1e9"]
@@ -342,6 +347,7 @@ def test_a_dreamer_run_that_holds_the_bar_stops_and_records_it(tmp_path) -> None
     assert len(read_run(tmp_path)[1]) == 1
 
 
+@pytest.mark.integration
 def test_a_list_of_seeds_trains_each_into_its_own_folder(tmp_path) -> None:
     overrides = [*TINY_DREAMER, "env=acrobot", "env.max_steps=40", "episodes=1"]
     summaries = run(compose([*overrides, "seed=[0,1]", f"run_dir={tmp_path}"]))

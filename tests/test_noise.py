@@ -5,7 +5,7 @@ the next step starts from it (compared against the noise-free simulator set by h
 goal and the reward come from the noisy state, that each family has the configured law, that a
 seed fixes the noise, and that ``none`` is today's env bit for bit. The W* tests check that the
 library reproduces MountainCar's unclipped transitions exactly and that Theorem 3.2's ball covers
-W* at rate ≥ 1 − δ under every family (``examples/noise_wstar.py``).
+W* at rate ≥ 1 − δ under every family (``scripts/noise_wstar.py``).
 """
 
 from __future__ import annotations
@@ -43,10 +43,10 @@ ROOT = Path(__file__).resolve().parents[1]
 FAMILIES = NOISE_FAMILIES[1:]
 
 
-def _example(script: str = "noise_wstar"):
-    name = f"{script}_example"
+def _script(script: str = "noise_wstar"):
+    name = f"{script}_script"
     if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{script}.py")
+        spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{script}.py")
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
@@ -345,7 +345,7 @@ def test_make_components_passes_the_noise() -> None:
 
 # ------------------------------------------------------------------- part 2: exact W*
 def test_library_reproduces_w_star_on_unclipped_noise_free_transitions() -> None:
-    ex = _example()
+    ex = _script()
     data = ex.collect("none", 0.0, 3, seed=0)
     assert data.exact.mean() > 0.99
     phi = ex.features(data.s, data.a)
@@ -356,7 +356,7 @@ def test_library_reproduces_w_star_on_unclipped_noise_free_transitions() -> None
 
 def test_clipped_transitions_are_excluded() -> None:
     """With the car driven into the wall, W* fails exactly on the transitions marked clipped."""
-    ex = _example()
+    ex = _script()
     env = gym.make("MountainCarContinuous-v0")
     env.reset(seed=0)
     rows = []
@@ -378,7 +378,7 @@ def test_clipped_transitions_are_excluded() -> None:
 def test_theorem_3_2_ball_covers_w_star_under_each_family(family: str) -> None:
     """The ball at σ²β(δ, ρ/σ²) + α‖W*‖² (δ = 0.1) holds W* in ≥ 1 − δ of the draws (3-sd
     binomial floor), and it is not vacuous: W* moved by 0.05 on the constant column is out."""
-    ex = _example()
+    ex = _script()
     reps, delta = 30, ex.DELTA
     covered = excluded = 0
     moved = ex.w_star()
@@ -394,9 +394,9 @@ def test_theorem_3_2_ball_covers_w_star_under_each_family(family: str) -> None:
 
 
 def test_strong_noise_alone_swings_the_acrobot_up_and_weak_noise_does_not() -> None:
-    """Why the Acrobot noise runs use scale 0.1 (``examples/noise_policies.py``): at 0.5 the
+    """Why the Acrobot noise runs use scale 0.1 (``scripts/noise_policies.py``): at 0.5 the
     zero-torque policy reaches the goal, at 0.1 (and without noise) it stays at -500."""
-    returns = _example("noise_policies").episode_returns
+    returns = _script("noise_policies").episode_returns
     for family, scale in (("none", 0.0), ("gaussian", 0.1), ("student_t", 0.1)):
         r, goal = returns("acrobot", family, scale, "zero", 2)
         assert list(r) == [-500.0, -500.0] and not goal.any(), family

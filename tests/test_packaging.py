@@ -53,6 +53,7 @@ def _python(code: str, *, python: str = sys.executable, cwd: Path | None = None,
     return result.stdout.strip().splitlines()[-1]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("module", sorted(LIGHT_IMPORTS))
 def test_light_modules_do_not_import_the_practical_stack(module: str) -> None:
     forbidden = LIGHT_IMPORTS[module]
@@ -61,6 +62,7 @@ def test_light_modules_do_not_import_the_practical_stack(module: str) -> None:
     assert loaded == [], f"import {module} loads {loaded}"
 
 
+@pytest.mark.integration
 def test_top_level_names_are_lazy_and_complete() -> None:
     out = _python(
         """
@@ -116,6 +118,7 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.integration
 def test_wheel_holds_every_module_and_config(wheel: Path) -> None:
     import zipfile
 
@@ -173,6 +176,7 @@ def _main_config_dir(printed: str) -> Path:
     return Path(source.path)
 
 
+@pytest.mark.integration
 def test_installed_package_is_the_wheel(installed: dict) -> None:
     out = _python(
         "import torchrl_oscar; print(torchrl_oscar.__file__)",
@@ -183,6 +187,7 @@ def test_installed_package_is_the_wheel(installed: dict) -> None:
     assert Path(out) == installed["site"] / "torchrl_oscar" / "__init__.py"
 
 
+@pytest.mark.integration
 def test_installed_oscar_train_composes_from_the_wheels_configs(installed: dict) -> None:
     train = installed["bin"] / "oscar-train"
     result = _run(installed, train, "--cfg", "all", "env=swingup")  # = --cfg job + hydra
@@ -193,6 +198,7 @@ def test_installed_oscar_train_composes_from_the_wheels_configs(installed: dict)
     assert list(installed["cwd"].iterdir()) == []  # --cfg writes nothing
 
 
+@pytest.mark.integration
 def test_installed_dpcbe_entry_composes_from_the_wheels_configs(installed: dict) -> None:
     python = installed["bin"] / "python"
     result = _run(installed, python, "-m", "torchrl_oscar.theory.run_regret", "--cfg", "all")
@@ -220,11 +226,13 @@ def installed_run(installed: dict, tmp_path_factory: pytest.TempPathFactory) -> 
     return run_dir
 
 
+@pytest.mark.integration
 def test_installed_oscar_train_runs_one_episode(installed_run: Path) -> None:
     assert (installed_run / "results.csv").is_file()
     assert (installed_run / "config.yaml").is_file()
 
 
+@pytest.mark.integration
 def test_installed_oscar_plot(installed: dict, installed_run: Path) -> None:
     plot = installed["bin"] / "oscar-plot"
     result = _run(installed, plot, "--help")

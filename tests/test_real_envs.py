@@ -55,7 +55,7 @@ def test_specs(name: str) -> None:
     assert env.action_spec.space.low.item() == -1.0 and env.action_spec.space.high.item() == 1.0
     assert env.reward_spec.dtype == torch.float32
     assert set(env.observation_spec.keys()) == {"observation", "step_count"}
-    assert env.max_steps == DEFAULT_STEPS[name] == get_task(name).hyperparameters.max_episode_steps
+    assert env.max_steps == DEFAULT_STEPS[name] == get_task(name).max_episode_steps
 
 
 @pytest.mark.parametrize("name", ENV_NAMES)

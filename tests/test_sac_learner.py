@@ -17,6 +17,8 @@ from torchrl_oscar.agents import SACLearner, make_actor, make_critic
 from torchrl_oscar.agents.adam import SeedStackedAdam
 from torchrl_oscar.agents.sac import cpu_has_fast_bf16
 
+pytestmark = pytest.mark.integration  # torch.compile tests: minutes (tiers: tests/conftest.py)
+
 OBS = Composite(observation=Unbounded((3,)), W=Unbounded((2, 4)))
 ACTION = Bounded(-torch.ones(2), torch.ones(2), (2,))
 KEYS = ["observation", "W"]

@@ -17,6 +17,8 @@ from torchrl_oscar.training import ConfigError, compose, run
 from torchrl_oscar.training.checkpointing import latest_checkpoint
 from torchrl_oscar.training.factories import make_seed_group
 
+pytestmark = pytest.mark.integration  # trains runs (tiers: tests/conftest.py)
+
 
 def _rows(run_dir: Path) -> list[dict]:
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in read_run(run_dir)[1]]

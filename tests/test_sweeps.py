@@ -111,6 +111,7 @@ def test_noise_experiment_sweeps_families_and_algorithms_with_three_seeds_per_jo
             assert job_cfg.env.noise.family == family and job_cfg.env.noise.scale == scale
 
 
+@pytest.mark.integration
 def test_a_noise_sweep_writes_a_folder_per_family_and_plots_one_figure_per_noise(tmp_path):
     sweep = tmp_path / "noise"
     common = ["algo=sac", "seed=[0,1]", "hydra.launcher.n_jobs=2", "env.max_steps=30"]
@@ -149,6 +150,7 @@ def curves_sweep(tmp_path_factory) -> Path:
     return sweep
 
 
+@pytest.mark.integration
 @ONE_SWEEP
 def test_joblib_sweep_writes_one_run_per_job_with_its_metadata(curves_sweep) -> None:
     jobs = sorted(p.name for p in curves_sweep.iterdir() if p.is_dir())
@@ -166,6 +168,7 @@ def test_joblib_sweep_writes_one_run_per_job_with_its_metadata(curves_sweep) -> 
     assert rows0[0]["return"] != rows1[0]["return"]
 
 
+@pytest.mark.integration
 @ONE_SWEEP
 def test_rerunning_a_sweep_with_more_episodes_continues_every_job(curves_sweep, tmp_path) -> None:
     sweep = tmp_path / "fig2a"
@@ -181,6 +184,7 @@ def test_rerunning_a_sweep_with_more_episodes_continues_every_job(curves_sweep, 
     assert after[:2] == before  # the finished episodes are kept, not rerun
 
 
+@pytest.mark.integration
 def test_ray_launcher_runs_a_two_job_sweep_on_a_local_ray_instance(tmp_path) -> None:
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     sweep = tmp_path / "ray"
@@ -219,6 +223,7 @@ def test_ray_cluster_config_reads_the_cluster_address(monkeypatch) -> None:
     assert cfg.hydra.launcher.ray.remote.num_cpus == cfg.threads
 
 
+@pytest.mark.integration
 @ONE_SWEEP
 def test_learning_curve_is_the_across_seed_mean_and_std(curves_sweep) -> None:
     groups = group_runs(load_runs([curves_sweep]))
@@ -234,6 +239,7 @@ def test_learning_curve_is_the_across_seed_mean_and_std(curves_sweep) -> None:
         assert evaluation.episodes.size == 2  # eval_every=1 in the tiny budget
 
 
+@pytest.mark.integration
 @ONE_SWEEP
 def test_summary_finds_the_first_episode_that_reaches_the_bar(curves_sweep) -> None:
     runs = group_runs(load_runs([curves_sweep]))[GroupKey("mountaincar", "sac")]
@@ -255,6 +261,7 @@ def _png_size(path: Path) -> tuple[int, int]:
         return image.size
 
 
+@pytest.mark.integration
 @ONE_SWEEP
 def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, capsys) -> None:
     out, table_md = tmp_path / "img", tmp_path / "t.md"
@@ -279,6 +286,7 @@ def test_oscar_plot_writes_learning_curves_and_a_table(curves_sweep, tmp_path, c
     assert f"wrote {out / 'mountaincar_iqm.png'}" in printed
 
 
+@pytest.mark.integration
 def test_oscar_plot_draws_a_lambda_ablation_from_a_real_sweep(tmp_path, capsys) -> None:
     sweep = tmp_path / "fig2b"
     _sweep(

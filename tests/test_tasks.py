@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -12,7 +13,7 @@ from dm_control.utils import rewards as dm_rewards
 from tensordict import TensorDictBase
 
 from torchrl_oscar.envs import AcrobotContinuousEnv, make_env
-from torchrl_oscar.tasks import TASK_NAMES, Hyperparameters, Task, get_task, tolerance
+from torchrl_oscar.tasks import TASK_NAMES, Task, get_task, tolerance
 
 N_TRANSITIONS = 1200
 
@@ -229,20 +230,17 @@ def test_tolerance_errors() -> None:
         tolerance(x, margin=1.0, value_at_margin=0.0)
 
 
-def test_hyperparameters() -> None:
-    mc, ac, su = (get_task(n).hyperparameters for n in TASK_NAMES)
-    assert (mc.ball_scale, mc.batch_size, mc.critic_lr, mc.num_episodes) == (0.1, 512, 1e-3, 100)
-    assert (ac.ball_scale, ac.batch_size, ac.critic_lr, ac.num_episodes) == (1.0, 256, 3e-4, 200)
-    assert (su.ball_scale, su.batch_size, su.critic_lr, su.num_episodes) == (0.01, 256, 1e-3, 300)
+def test_training_settings_are_not_part_of_a_task() -> None:
+    """The paper's hyperparameters live in conf/paper only; a task keeps its episode length."""
+    mc, ac, su = (get_task(n) for n in TASK_NAMES)
     assert (mc.max_episode_steps, ac.max_episode_steps, su.max_episode_steps) == (999, 500, 1000)
-    assert mc.n_imagined_steps(999) == 5000 and su.n_imagined_steps(1000) == 4000
-    assert ac.n_imagined_steps(500) == 250 and ac.n_imagined_steps(87) == 44
-    assert mc.entropy_auto_tuned and ac.entropy_auto_tuned
-    assert not su.entropy_auto_tuned and su.alpha == 0.2
-    for hp in (mc, ac, su):
-        assert (hp.actor_lr, hp.gamma, hp.tau, hp.warmup_episodes) == (3e-4, 0.99, 0.005, 1)
-    with pytest.raises(ValueError, match="Exactly one"):
-        Hyperparameters(0.1, 256, 1e-3, 10, 100)
+    assert not hasattr(mc, "hyperparameters")
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        dataclasses.replace(mc, max_episode_steps=0)
+    with pytest.raises(ValueError, match="both action bounds"):
+        dataclasses.replace(mc, action_high=None)
+    with pytest.raises(TypeError):
+        Task("mountaincar", ("x",), 1)  # type: ignore[misc] # every field is a keyword
 
 
 def test_tasks_are_frozen() -> None:
@@ -296,7 +294,7 @@ def test_reached_goal_tells_real_goal_episodes_from_timeouts(name: str) -> None:
     ``best_return_without_goal`` (Acrobot: exactly); one that reaches it ends before the limit.
     A return above the bound on the limit's step is a goal reached on the last step."""
     task = get_task(name)
-    limit = task.hyperparameters.max_episode_steps
+    limit = task.max_episode_steps
     bound = task.best_return_without_goal
     env = make_env(name, seed=0)
 

@@ -13,7 +13,6 @@ import shutil
 import signal
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import pandas as pd
 import pytest
@@ -34,8 +33,10 @@ from torchrl_oscar.training.checkpointing import (
     latest_checkpoint,
 )
 from torchrl_oscar.training.config import validate
-from torchrl_oscar.training.dyna import NEAR_GOAL, _imagine, _imagined_step_means, _RealRows
+from torchrl_oscar.envs.imagination import NEAR_GOAL, Imagination, RealRows, imagined_step_means
 from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make_seed_group
+
+pytestmark = pytest.mark.integration  # trains runs (tiers: tests/conftest.py)
 
 
 @pytest.mark.parametrize(
@@ -142,10 +143,8 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(algo, env, tmp_path)
 def test_a_crash_keeps_every_finished_episode_and_resume_drops_what_came_after(
     tmp_path, monkeypatch
 ) -> None:
-    import torchrl_oscar.training.dyna as dyna
-
     calls = {"n": 0}
-    original = dyna._imagine
+    original = Imagination.batches
 
     def crash_in_third_dyna_phase(*args, **kwargs):
         calls["n"] += 1
@@ -154,12 +153,12 @@ def test_a_crash_keeps_every_finished_episode_and_resume_drops_what_came_after(
         return original(*args, **kwargs)
 
     overrides = tiny("oscar", "mountaincar", tmp_path, "episodes=4", "checkpoint_every=2")
-    monkeypatch.setattr(dyna, "_imagine", crash_in_third_dyna_phase)
+    monkeypatch.setattr(Imagination, "batches", crash_in_third_dyna_phase)
     with pytest.raises(RuntimeError, match="simulated crash"):
         run(compose(overrides))
     assert [int(r["episode"]) for r in read_run(tmp_path)[1]] == [1, 2]
     assert latest_checkpoint(tmp_path).name.endswith("000002")
-    monkeypatch.setattr(dyna, "_imagine", original)
+    monkeypatch.setattr(Imagination, "batches", original)
     straight = run(compose(tiny("oscar", "mountaincar", tmp_path / "straight", "episodes=4")))
     resumed = run(compose([*overrides, f"resume={tmp_path}"]))
     assert resumed.returns == straight.returns[2:]
@@ -323,6 +322,7 @@ def _as_checkpoint_before_buffer_rows(path: Path, capacities: dict[str, int]) ->
         assert record["adapter"] == "torchrl.dump_load"
         shutil.move(dump / record["path"], path / "components" / f"old-{bare}")
         manifest["components"][bare] = {**record, "path": f"components/old-{bare}"}
+    manifest.pop("integrity", None)  # nor had they sizes and checksums of their files
     manifest_file.write_text(json.dumps(manifest))
 
 
@@ -443,7 +443,7 @@ def test_imagined_step_means_count_goals_limit_exits_and_progress_per_seed() -> 
     transition = TensorDict(
         {"next": {"observation": nxt, "reward": reward, "done": done}}, batch_size=[2, 2]
     )
-    means = _imagined_step_means(task, transition, with_progress=True)
+    means = imagined_step_means(task, transition, with_progress=True)
     reward, done, goal, limits, progress, near = means.tolist()
     assert reward == [-0.5, -1.0] and done == [0.5, 0.5]
     assert goal == [0.5, 0.0] and limits == [0.0, 0.5]
@@ -476,8 +476,7 @@ def test_real_fraction_adds_real_rows_that_carry_the_ball_centre(tmp_path) -> No
     c.real_buffer.extend(episode.select(*REAL_KEYS))
     features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
     c.ball.update(features, episode["next", "observation"].double())
-    real = _RealRows([SimpleNamespace(c=c)], cfg)
-    assert real.n == 2  # 0.25 x imagined_batch 8
+    real = RealRows([c.real_buffer], c.ball.center.float().unsqueeze(0), n=2)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         td = group.imagine_policy(group.model_env.reset())
         transition, _ = group.model_env.step_and_maybe_reset(td)
@@ -505,12 +504,15 @@ def test_oscar_can_replay_imagined_transitions_with_their_models(tmp_path) -> No
     group = make_seed_group([compose(overrides)], get_task("acrobot"))
     c = group.seeds[0]
     assert c.imagined_buffer is not None
-    seed = SimpleNamespace(c=c)
     episode = c.env.rollout(60, break_when_any_done=False)
     c.real_buffer.extend(episode.select(*REAL_KEYS))
     features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
     c.ball.update(features, episode["next", "observation"].double())  # a ball to sample from
-    _imagine(group, [seed], compose(overrides), [6])
+    imagination = Imagination(
+        group.model_env, group.imagine_policy, buffers=[c.imagined_buffer], batch_size=8
+    )
+    for batch, active in imagination.batches([6]):
+        group.learner.update(batch, active=active)
     stored = c.imagined_buffer[:]
     assert len(c.imagined_buffer) == 6 * 8  # every imagined step of the b = 8 rows
     assert stored["W"].shape == (48, *c.ball.center.shape)

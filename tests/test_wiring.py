@@ -23,7 +23,10 @@ import torchrl_oscar.training.dyna as dyna
 from torchrl_oscar import get_task
 from torchrl_oscar.results import read_run
 from torchrl_oscar.training import compose, run
+from torchrl_oscar.training.diagnostics import discounted_returns
 from torchrl_oscar.training.factories import REAL_KEYS, Components, make_components
+
+pytestmark = pytest.mark.integration  # trains runs (tiers: tests/conftest.py)
 
 
 def _overrides(algo: str, env: str, run_dir: Path, *extra: str) -> list[str]:
@@ -449,7 +452,7 @@ def test_discounted_returns_are_the_brute_force_sums() -> None:
     rewards = torch.tensor([1.0, -2.0, 0.5, 3.0])
     gamma = 0.9
     expected = [sum(gamma**i * float(r) for i, r in enumerate(rewards[t:])) for t in range(4)]
-    torch.testing.assert_close(dyna.discounted_returns(rewards, gamma).tolist(), expected)
+    torch.testing.assert_close(discounted_returns(rewards, gamma).tolist(), expected)
 
 
 def test_the_logged_critic_diagnostics_are_q_and_returns_of_the_real_episode(
@@ -460,7 +463,7 @@ def test_the_logged_critic_diagnostics_are_q_and_returns_of_the_real_episode(
     discounted return from each of its states."""
     built = _capture_components(monkeypatch)
     captured = {}
-    original = dyna._critic_on_real_episode
+    original = dyna.critic_on_real_episode
 
     def spy(learner, slot, data, gamma):
         out = original(learner, slot, data, gamma)
@@ -471,7 +474,7 @@ def test_the_logged_critic_diagnostics_are_q_and_returns_of_the_real_episode(
         captured["q"], captured["rewards"], captured["gamma"] = q, data["next", "reward"], gamma
         return out
 
-    monkeypatch.setattr(dyna, "_critic_on_real_episode", spy)
+    monkeypatch.setattr(dyna, "critic_on_real_episode", spy)
     summary = run(compose(_overrides("oscar", "mountaincar", tmp_path, "episodes=2")))
     metrics = summary.last_metrics
     assert built and metrics["critic/q_real"] == pytest.approx(float(captured["q"].mean()))

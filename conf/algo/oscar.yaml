@@ -1,5 +1,9 @@
 # OSCAR (Algorithm 2): E-SINDy + confidence ball + Thompson-sampled models; SAC on s ‖ vec(W)
 # trained Dyna-style on imagined batches that are consumed directly (not stored).
+defaults:
+  - loss: sac              # the loss the learner trains with: sac | td3 (algo/loss=td3)
+  - _self_
+
 name: oscar
 model_in_state: true       # actor and critics read the extended state s ‖ vec(W)
 warmup_episodes: 1         # random-policy episodes before the first fit

@@ -1,4 +1,8 @@
 # SAC: model-free, one update per real step from the real replay buffer (batch 256, no LayerNorm).
+defaults:
+  - loss: sac              # the loss the learner trains with: sac | td3 (algo/loss=td3)
+  - _self_
+
 name: sac
 model_in_state: false
 warmup_episodes: 1

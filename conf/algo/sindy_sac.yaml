@@ -1,5 +1,9 @@
 # SINDy-SAC (Arora et al. 2022): Dyna with the single centre model; imagined transitions are
 # stored in a second replay buffer and SAC trains from it. Networks read the state only.
+defaults:
+  - loss: sac              # the loss the learner trains with: sac | td3 (algo/loss=td3)
+  - _self_
+
 name: sindy_sac
 model_in_state: false
 warmup_episodes: 1         # random-policy episodes before the first fit

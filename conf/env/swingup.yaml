@@ -1,6 +1,13 @@
 # dm_control cartpole/swingup; state (x, cos, sin, x_dot, theta_dot); 41 terms.
 name: swingup
 max_steps: 1000
+task:                      # the dynamics record (torchrl_oscar.tasks.Task), built by _target_
+  _target_: torchrl_oscar.tasks.get_task
+  name: ${..name}
+make:                      # the real env factory, called with seed, max_steps, device, noise
+  _target_: torchrl_oscar.envs.make_env
+  _partial_: true
+  name: ${..name}
 noise:                     # transition noise s' = f(s, a) + η (torchrl_oscar/envs/noise.py)
   family: none             # none | gaussian | uniform | laplace | student_t | mixture (unit variance)
   scale: 0.0               # std of η per state dim, in units of its typical one-step change

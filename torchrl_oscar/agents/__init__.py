@@ -1,5 +1,6 @@
-"""Agents: SAC on the extended state (networks and the SAC learner), and the DreamerV3
-baseline assembled from TorchRL's V3 components."""
+"""Agents: networks on the extended state, the :class:`Learner` protocol with its two
+implementations (any TorchRL loss: :class:`LossLearner`; K-seed stacked SAC: :class:`SACLearner`),
+and the DreamerV3 baseline assembled from TorchRL's V3 components."""
 
 from torchrl_oscar.agents.adam import SeedStackedAdam
 from torchrl_oscar.agents.dreamer import (
@@ -9,12 +10,21 @@ from torchrl_oscar.agents.dreamer import (
     make_dreamer_v3,
 )
 from torchrl_oscar.agents.ensemble import StackedMLP
+from torchrl_oscar.agents.learner import (
+    Learner,
+    LossLearner,
+    PerSeedLearners,
+    ReadingKeys,
+    loss_optimizers,
+)
 from torchrl_oscar.agents.networks import (
     BoundedLogStdNormal,
     FlatConcatMLP,
     GaussianPolicyNet,
     make_actor,
     make_critic,
+    make_deterministic_actor,
+    with_exploration_noise,
     with_in_keys,
 )
 from torchrl_oscar.agents.sac import SACLearner, SeedLearnerState
@@ -26,12 +36,19 @@ __all__ = [
     "DreamerV3Settings",
     "FlatConcatMLP",
     "GaussianPolicyNet",
+    "Learner",
+    "LossLearner",
+    "PerSeedLearners",
+    "ReadingKeys",
     "SACLearner",
     "SeedLearnerState",
     "SeedStackedAdam",
     "StackedMLP",
+    "loss_optimizers",
     "make_actor",
     "make_critic",
+    "make_deterministic_actor",
     "make_dreamer_v3",
+    "with_exploration_noise",
     "with_in_keys",
 ]

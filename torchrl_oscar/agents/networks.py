@@ -5,10 +5,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import InteractionType, TensorDictModule
+from tensordict.nn import InteractionType, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Composite, TensorSpec
-from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import (
+    AdditiveGaussianModule,
+    ProbabilisticActor,
+    TanhModule,
+    TanhNormal,
+    ValueOperator,
+)
 
 __all__ = [
     "BoundedLogStdNormal",
@@ -16,6 +22,8 @@ __all__ = [
     "GaussianPolicyNet",
     "make_actor",
     "make_critic",
+    "make_deterministic_actor",
+    "with_exploration_noise",
     "with_in_keys",
 ]
 
@@ -181,3 +189,35 @@ def with_in_keys(actor: ProbabilisticActor, in_keys: Sequence[str]) -> Probabili
         default_interaction_type=InteractionType.RANDOM,
         return_log_prob=False,
     )
+
+
+def make_deterministic_actor(
+    observation_spec: Composite,
+    action_spec: TensorSpec,
+    in_keys: Sequence[str] = ("observation", "W"),
+    *,
+    num_cells: Sequence[int] = (256, 256),
+    layer_norm: bool = True,
+) -> TensorDictSequential:
+    """A deterministic actor ``a = tanh(MLP(in_keys…))`` scaled into the action bounds (TD3,
+    DDPG), sized from the specs; the same body as :func:`make_actor`'s."""
+    shapes = _event_shapes(observation_spec, in_keys)
+    net = FlatConcatMLP(shapes, int(action_spec.shape[-1]), num_cells, layer_norm)
+    return TensorDictSequential(
+        TensorDictModule(net, in_keys=list(in_keys), out_keys=["action_preimage"]),
+        TanhModule(["action_preimage"], ["action"], spec=action_spec),
+    )
+
+
+def with_exploration_noise(
+    actor: TensorDictModule | TensorDictSequential, action_spec: TensorSpec, sigma: float
+) -> TensorDictSequential:
+    """``actor`` followed by Gaussian noise of std ``sigma`` on its action, projected into the
+    bounds; the noise is added only under ``ExplorationType.RANDOM`` (collection and
+    imagination), not when evaluating the policy's mode (TD3's usual exploration)."""
+    if not sigma >= 0.0:
+        raise ValueError(f"exploration noise sigma must be >= 0, got {sigma}")
+    noise = AdditiveGaussianModule(
+        action_spec, sigma_init=float(sigma), sigma_end=float(sigma), annealing_num_steps=1
+    )
+    return TensorDictSequential(actor, noise)

@@ -195,7 +195,7 @@ class SACLearner:
         if self.compiled:
             for net in (self.actor, self.critic, self.target_critic):
                 net.compile(dynamic=False)
-        device = self.actor.weights[0].device
+        self.device = device = self.actor.weights[0].device
         self.log_alpha = torch.full(
             (k,), math.log(alpha_init), device=device, requires_grad=not self.fixed_alpha
         )

@@ -35,7 +35,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import ModelBasedEnvBase
+from torchrl.envs import EnvBase, ModelBasedEnvBase
 
 from torchrl_oscar.library import FeatureLibrary
 from torchrl_oscar.modules import ModelSampler
@@ -130,8 +130,13 @@ class OscarModelEnv(ModelBasedEnvBase):
     With one sampler per seed (K seeds trained in one process) the batch is ``[K, b]``: row
     ``k`` draws its models from seed ``k``'s ball and starts from seed ``k``'s states.
 
+    The specs come from the real env (``env=``): the action spec (bounds, dtype) is its
+    ``action_spec``, the state width its ``"observation"``'s, checked against ``task``; the
+    model entries' ``[p_S, d]`` come from the library. Without ``env`` the action bounds are the
+    task's ``action_low``/``action_high`` (the paper's tasks carry them for that case).
+
     Args:
-        task: the task (known reward, goal, limits, angle pairs, action bounds).
+        task: the dynamics record (known reward, goal, limits, angle pairs, clamp).
         sampler: draws models from the confidence ball (its ``scale`` is λ, its ``mode`` the
             sampling rule); a sequence of K samplers for a ``[K, b]`` batch.
         start_states: where episodes start (the training loop passes the real replay buffer);
@@ -149,6 +154,8 @@ class OscarModelEnv(ModelBasedEnvBase):
             reset"). Either way the env resets that row. Non-finite states are always
             terminal, and replaced by the previous state so that nothing non-finite leaves
             the env.
+        env: the real env (any TorchRL env with ``"observation"`` and ``"action"`` entries,
+            transformed or not), read for its specs only; ``None``: the task's action bounds.
         clamp_physics: apply the real simulator's own state clipping (``task.clamp``, e.g.
             MountainCar's left wall and speed limit) to each predicted state, before the
             limits are checked. Off by default: the paper ends imagined episodes at the
@@ -179,6 +186,7 @@ class OscarModelEnv(ModelBasedEnvBase):
         acting_model: bool = True,
         on_limits: OnLimits = "terminate",
         clamp_physics: bool = False,
+        env: EnvBase | None = None,
         device: torch.device | str = "cpu",
     ) -> None:
         if int(batch_size) < 1:
@@ -189,6 +197,7 @@ class OscarModelEnv(ModelBasedEnvBase):
             raise ValueError(f"on_limits must be one of {ON_LIMITS}, got {on_limits!r}")
         library = task.library if library is None else library
         n_states, n_actions = task.obs_dim, task.action_dim
+        action_low, action_high = _action_bounds(task, env)
         per_seed = not isinstance(sampler, ModelSampler)
         samplers = list(sampler) if per_seed else [sampler]
         starts = list(start_states) if per_seed else [start_states]
@@ -238,7 +247,7 @@ class OscarModelEnv(ModelBasedEnvBase):
         self.acting_model = bool(acting_model)
         self.on_limits: OnLimits = on_limits
         self.clamp_physics = bool(clamp_physics)
-        self._make_specs(task, library)
+        self._make_specs(task, library, action_low, action_high)
 
     # ------------------------------------------------------------ construction
     @property
@@ -246,7 +255,13 @@ class OscarModelEnv(ModelBasedEnvBase):
         """The model entries carried with each state."""
         return ["W", "W_acting"] + (["W_upcoming"] if self.resample == "step" else [])
 
-    def _make_specs(self, task: Task, library: FeatureLibrary) -> None:
+    def _make_specs(
+        self,
+        task: Task,
+        library: FeatureLibrary,
+        action_low: torch.Tensor,
+        action_high: torch.Tensor,
+    ) -> None:
         b = self.batch_size
         p, d = task.obs_dim, library.n_features
         obs = {"observation": Unbounded((*b, p), dtype=torch.float32, device=self.device)}
@@ -254,8 +269,8 @@ class OscarModelEnv(ModelBasedEnvBase):
             obs[key] = Unbounded((*b, p, d), dtype=torch.float32, device=self.device)
         self.observation_spec = Composite(obs, shape=b, device=self.device)
         self.action_spec = Bounded(
-            low=torch.tensor(task.action_low).expand(*b, task.action_dim),
-            high=torch.tensor(task.action_high).expand(*b, task.action_dim),
+            low=action_low.expand(*b, task.action_dim),
+            high=action_high.expand(*b, task.action_dim),
             shape=(*b, task.action_dim),
             dtype=torch.float32,
             device=self.device,
@@ -325,6 +340,33 @@ class OscarModelEnv(ModelBasedEnvBase):
         if seed is not None:
             for k, sampler in enumerate(self.samplers):
                 sampler.reseed(int(seed) + k)
+
+
+def _action_bounds(task: Task, env: EnvBase | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The action bounds, float32 ``[p_A]``: the real env's (checked against the task's
+    widths) or, without an env, the task's own."""
+    if env is None:
+        if task.action_low is None:
+            raise ValueError(
+                f"task {task.name!r} carries no action bounds: pass the real env (env=...) so "
+                "the model env takes its action spec from it"
+            )
+        return torch.tensor(task.action_low), torch.tensor(task.action_high)
+    observation = env.observation_spec_unbatched.get("observation", None)
+    if observation is None or tuple(observation.shape[-1:]) != (task.obs_dim,):
+        shape = None if observation is None else tuple(observation.shape)
+        raise ValueError(
+            f"the real env's 'observation' has shape {shape}, but task {task.name!r} has "
+            f"{task.obs_dim} states"
+        )
+    action = env.action_spec_unbatched
+    if tuple(action.shape) != (task.action_dim,) or not isinstance(action, Bounded):
+        raise ValueError(
+            f"the real env's action spec is {type(action).__name__} of shape "
+            f"{tuple(action.shape)}; task {task.name!r} needs a bounded [{task.action_dim}] action"
+        )
+    low, high = action.space.low, action.space.high
+    return low.detach().to("cpu", torch.float32), high.detach().to("cpu", torch.float32)
 
 
 def _same(x: torch.Tensor) -> torch.Tensor:

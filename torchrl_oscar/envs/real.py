@@ -1,4 +1,6 @@
-"""The real benchmark environments as TorchRL envs: :func:`make_env`.
+"""The real environments as TorchRL envs: :func:`make_env` (the paper's three tasks) and the
+generic :func:`make_gym_env` / :func:`make_dm_control_env` that a config's ``env.make`` names
+for any other gymnasium or dm_control system (``conf/env/pendulum.yaml``, ``docs/own_system.md``).
 
 Every env returned here has float32 specs, one ``"observation"`` entry laid out as the matching
 :class:`~torchrl_oscar.tasks.Task` expects, an ``"action"`` entry, a ``"step_count"`` entry and
@@ -10,6 +12,9 @@ termination (the goal) sets ``terminated``.
   ``[cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2]``; 500 steps.
 - ``"swingup"``: dm_control ``cartpole/swingup``; observation ``[x, cos θ, sin θ, ẋ, θ̇]``
   (dm_control's ``position`` then ``velocity``, cast to float32); 1000 steps. No GL needed.
+
+An env factory for ``env.make`` is any callable ``make(seed, *, max_steps, device[, noise])``
+returning such an env (``noise`` is passed only when the env config has an ``env.noise`` entry).
 
 ``noise=`` adds transition noise ``s' = f(s, a) + η`` to the simulator's physical state (see
 :mod:`torchrl_oscar.envs.noise`); without it (or with family ``"none"``) the env is built exactly
@@ -45,7 +50,7 @@ from torchrl_oscar.envs.noise import (
 )
 from torchrl_oscar.tasks import TASK_NAMES, get_task
 
-__all__ = ["ENV_NAMES", "make_env"]
+__all__ = ["ENV_NAMES", "make_dm_control_env", "make_env", "make_gym_env"]
 
 ENV_NAMES: tuple[str, ...] = TASK_NAMES
 
@@ -73,7 +78,7 @@ def make_env(
         seed: seed of the env's random generator (initial states); ``None`` leaves it unseeded.
             Same seed and same actions give the same trajectory.
         max_steps: episode length cap (default: the paper's, ``get_task(name)
-            .hyperparameters.max_episode_steps``); also exposed as ``env.max_steps``.
+            .max_episode_steps``); also exposed as ``env.max_steps``.
         device: device of the returned tensors.
         noise: transition noise: ``None`` (none), a :class:`~torchrl_oscar.envs.noise.
             NoiseConfig` or a mapping with ``family``, ``scale`` and ``seed`` (``cfg.env.noise``).
@@ -96,7 +101,7 @@ def make_env(
     if name not in ENV_NAMES:
         raise ValueError(f"Unknown environment {name!r}; expected one of {ENV_NAMES}.")
     task = get_task(name)
-    steps = _check_max_steps(max_steps, task.hyperparameters.max_episode_steps)
+    steps = _check_max_steps(max_steps, task.max_episode_steps)
     config = NoiseConfig.parse(noise)
     draws = TransitionNoise.for_task(name, config, seed) if config.active else None
     base: EnvBase
@@ -127,6 +132,104 @@ def make_env(
     env = TransformedEnv(base, transform)
     env.max_steps = steps
     env.transition_noise = draws
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def _no_noise(noise: NoiseConfig | Mapping | None, what: str) -> None:
+    if NoiseConfig.parse(noise).active:
+        raise ValueError(
+            f"transition noise is implemented for {', '.join(ENV_NAMES)} only, not for {what}; "
+            "set env.noise.family=none (or drop env.noise)"
+        )
+
+
+def make_gym_env(
+    env_id: str,
+    seed: int | None = None,
+    *,
+    max_steps: int,
+    device: torch.device | str = "cpu",
+    noise: NoiseConfig | Mapping | None = None,
+    **kwargs,
+) -> TransformedEnv:
+    """Any gymnasium env with a ``Box`` observation as a TorchRL env laid out like
+    :func:`make_env`'s: a float32 ``"observation"``, ``"action"``, ``"step_count"`` and the
+    episode cap ``max_steps`` (a :class:`~torchrl.envs.StepCounter`; ``truncated``).
+
+    Name it in an env config as ``make: {_target_: torchrl_oscar.envs.make_gym_env,
+    env_id: Pendulum-v1, _partial_: true}``; the training loop calls it with ``seed``,
+    ``max_steps`` and ``device``.
+
+    Args:
+        env_id: the gymnasium id (``"Pendulum-v1"``, or your own registered id).
+        seed: seed of the env's random generator; ``None`` leaves it unseeded.
+        max_steps: episode length cap; also exposed as ``env.max_steps``.
+        device: device of the returned tensors.
+        noise: transition noise is not implemented here: ``None`` or family ``"none"`` only.
+        **kwargs: passed on to ``gymnasium.make`` (e.g. ``g=9.81`` for Pendulum).
+
+    Examples:
+        >>> env = make_gym_env("Pendulum-v1", seed=0, max_steps=5)
+        >>> env.rollout(10)["next", "observation"].shape, env.action_spec.space.high
+        (torch.Size([5, 3]), tensor([2.]))
+    """
+    _no_noise(noise, env_id)
+    if max_steps is None:
+        raise ValueError("`max_steps` is required (the env config's max_steps or the task's).")
+    steps = _check_max_steps(max_steps, 0)
+    base = GymWrapper(gym.make(env_id, max_episode_steps=steps, **kwargs), device=device)
+    env = TransformedEnv(base, Compose(DoubleToFloat(), StepCounter(max_steps=steps)))
+    env.max_steps = steps
+    env.transition_noise = None
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def make_dm_control_env(
+    domain_name: str,
+    task_name: str,
+    seed: int | None = None,
+    *,
+    max_steps: int,
+    device: torch.device | str = "cpu",
+    observation_keys: tuple[str, ...] | list[str] = ("position", "velocity"),
+    noise: NoiseConfig | Mapping | None = None,
+) -> TransformedEnv:
+    """A dm_control suite task as a TorchRL env laid out like :func:`make_env`'s: float32
+    ``"observation"`` = the concatenation of ``observation_keys`` (in order), ``"action"``,
+    ``"step_count"``; dm_control's own time limit is off, ``max_steps`` alone ends an episode.
+
+    Args:
+        domain_name, task_name: the suite's names (``"cartpole"``, ``"balance"``).
+        seed: seed of the task's random generator; ``None`` leaves it unseeded.
+        max_steps: episode length cap; also exposed as ``env.max_steps``.
+        device: device of the returned tensors.
+        observation_keys: the dm_control observation entries that make ``"observation"``.
+        noise: transition noise is not implemented here: ``None`` or family ``"none"`` only.
+
+    Examples:
+        >>> env = make_dm_control_env("cartpole", "balance", seed=0, max_steps=5)
+        >>> env.rollout(10)["next", "observation"].shape
+        torch.Size([5, 5])
+    """
+    _no_noise(noise, f"{domain_name}/{task_name}")
+    if max_steps is None:
+        raise ValueError("`max_steps` is required (the env config's max_steps or the task's).")
+    steps = _check_max_steps(max_steps, 0)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*DISPLAY environment variable is missing")
+        base = DMControlEnv(domain_name, task_name, time_limit=float("inf"), device=device)
+    transform = Compose(
+        DoubleToFloat(),
+        CatTensors(in_keys=list(observation_keys), out_key="observation"),
+        StepCounter(max_steps=steps),
+    )
+    env = TransformedEnv(base, transform)
+    env.max_steps = steps
+    env.transition_noise = None
     if seed is not None:
         env.set_seed(seed)
     return env

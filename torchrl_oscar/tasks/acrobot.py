@@ -14,7 +14,7 @@ import math
 import torch
 from torch import nn
 
-from torchrl_oscar.tasks.base import Hyperparameters, Task
+from torchrl_oscar.tasks.base import Task
 
 __all__ = ["ACROBOT", "goal_height"]
 
@@ -72,15 +72,7 @@ ACROBOT = Task(
     limits_low=(-1.1, -1.1, -1.1, -1.1, -MAX_VEL_1, -MAX_VEL_2),
     limits_high=(1.1, 1.1, 1.1, 1.1, MAX_VEL_1, MAX_VEL_2),
     angle_pairs=((0, 1), (2, 3)),
-    hyperparameters=Hyperparameters(
-        ball_scale=1.0,
-        batch_size=256,
-        critic_lr=3e-4,
-        num_episodes=200,
-        max_episode_steps=500,
-        imagined_steps_per_real_step=0.5,
-        alpha=None,
-    ),
+    max_episode_steps=500,
     reward_fn=_reward,
     terminated_fn=_terminated,
     library_fn=_library,

@@ -2,9 +2,15 @@
 
 A task is data plus batched torch functions: the known reward ``r(s, a, s')``, the task's own
 termination (the goal), the physical limits that end an imagined episode (paper Table 1), the
-``(cos, sin)`` pairs to renormalise after a model step, the SINDy feature library and the paper's
-hyperparameters. Everything here depends on torch only, so a model-based env can evaluate
-rewards and limits on a batch of imagined states without touching the real simulator.
+``(cos, sin)`` pairs to renormalise after a model step, the simulator's own clipping, the SINDy
+feature library and the default episode length. Everything here depends on torch only, so a
+model-based env can evaluate rewards and limits on a batch of imagined states without touching
+the real simulator. The training settings (λ, batch, learning rates, budgets) are not part of a
+task: they live in ``conf/paper/<env>_<algo>.yaml``. The specs (action bounds, dtypes) come from
+the real env (:class:`torchrl_oscar.envs.OscarModelEnv` reads them from it).
+
+A task of your own is a :class:`Task` built by a function of your own module, named in
+``conf/env/<name>.yaml`` as ``task: {_target_: my_module.my_task}`` (``docs/own_system.md``).
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-__all__ = ["Hyperparameters", "Task", "tolerance"]
+__all__ = ["Task", "tolerance"]
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 StateFn = Callable[[torch.Tensor], torch.Tensor]
@@ -76,87 +82,33 @@ def tolerance(
     return torch.where(in_bounds, one, value)
 
 
-@dataclass(frozen=True)
-class Hyperparameters:
-    """The paper's per-task training settings (§4.1, Appendix D).
-
-    Attributes:
-        ball_scale: λ, the confidence-ball scale of the model sampler.
-        batch_size: b, imagined environments (and SAC batch) per imagined step.
-        critic_lr: critic learning rate.
-        num_episodes: real episodes in the paper's runs.
-        max_episode_steps: real episode length.
-        imagined_steps: fixed number of imagined steps ``N_m`` per real episode, or ``None``
-            when it scales with the real episode (see ``imagined_steps_per_real_step``).
-        imagined_steps_per_real_step: ``N_m`` as a fraction of the last real episode's length,
-            or ``None`` when ``imagined_steps`` is fixed.
-        alpha: fixed SAC entropy coefficient, or ``None`` for the auto-tuned one.
-        actor_lr: actor learning rate.
-        gamma: discount factor.
-        tau: soft target-update rate.
-        warmup_episodes: random episodes collected before the first SINDy fit.
-    """
-
-    ball_scale: float
-    batch_size: int
-    critic_lr: float
-    num_episodes: int
-    max_episode_steps: int
-    imagined_steps: int | None = None
-    imagined_steps_per_real_step: float | None = None
-    alpha: float | None = None
-    actor_lr: float = 3e-4
-    gamma: float = 0.99
-    tau: float = 0.005
-    warmup_episodes: int = 1
-
-    def __post_init__(self) -> None:
-        if (self.imagined_steps is None) == (self.imagined_steps_per_real_step is None):
-            raise ValueError(
-                "Exactly one of `imagined_steps` and `imagined_steps_per_real_step` must be set, "
-                f"got {self.imagined_steps} and {self.imagined_steps_per_real_step}."
-            )
-
-    @property
-    def entropy_auto_tuned(self) -> bool:
-        """Whether SAC tunes the entropy coefficient (``alpha is None``)."""
-        return self.alpha is None
-
-    def n_imagined_steps(self, real_episode_length: int) -> int:
-        """Imagined steps ``N_m`` to run after a real episode of ``real_episode_length`` steps.
-
-        Examples:
-            >>> hp = Hyperparameters(1.0, 256, 3e-4, 200, 500, imagined_steps_per_real_step=0.5)
-            >>> hp.n_imagined_steps(480)
-            240
-        """
-        if self.imagined_steps is not None:
-            return self.imagined_steps
-        return max(1, round(self.imagined_steps_per_real_step * real_episode_length))
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Task:
-    """One benchmark task: known reward, goal, limits, angle pairs, library and settings.
+    """One task (the dynamics record): known reward, goal, limits, angle pairs, clamp, library.
 
-    All functions are batched over leading dimensions and take the observation layout of
-    :func:`torchrl_oscar.make_env` (key ``"observation"``) and its action (key ``"action"``).
+    All functions are batched over leading dimensions and take the observation layout of the
+    real env (key ``"observation"``) and its action (key ``"action"``). Every field is a keyword
+    argument; only the first eight are required.
 
     Attributes:
-        name: the task name accepted by :func:`get_task` and ``make_env``.
+        name: the task's name (``env.name`` in a run's config and its ``run.json``); for the
+            paper's tasks, the name :func:`get_task` and ``make_env`` accept.
         observation_names: one name per observation dimension.
         action_dim: action dimension.
-        action_low: lower bound of each action dimension.
-        action_high: upper bound of each action dimension.
         limits_low: per observation dimension, the lowest state an imagined episode may reach
             (``-inf`` when unbounded). The bounds are closed: a state exactly on a bound is
             inside (real states are clamped exactly onto some bounds).
         limits_high: per observation dimension, the highest allowed state (``inf``: unbounded).
         angle_pairs: ``(cos_index, sin_index)`` pairs renormalised onto the unit circle.
-        hyperparameters: the paper's training settings for this task.
         reward_fn: ``(obs, action, next_obs) -> [..., 1]`` reward of the real environment.
         terminated_fn: ``next_obs -> [..., 1]`` bool, the real task's own termination.
         library_fn: builds a fresh SINDy feature module on ``cat(obs, action)``.
+        max_episode_steps: the real episode length (the default of ``env.max_steps``; the
+            step limit :meth:`reached_goal` reads), or ``None`` where the env config must set it.
+        action_low, action_high: per action dimension, the bounds of the action: only a
+            fallback for an :class:`~torchrl_oscar.envs.OscarModelEnv` built without a real env
+            (``env=``), which otherwise reads them from the real env's action spec; ``None``
+            (the default) for tasks that leave them to the env.
         clamp_fn: ``next_obs -> next_obs``, the real simulator's own state clipping (e.g.
             MountainCar's wall and speed limit), or ``None`` where the simulator clips nothing
             we model. Used by the model env only when asked (``clamp_physics=True``).
@@ -184,15 +136,15 @@ class Task:
     name: str
     observation_names: tuple[str, ...]
     action_dim: int
-    action_low: tuple[float, ...]
-    action_high: tuple[float, ...]
     limits_low: tuple[float, ...]
     limits_high: tuple[float, ...]
-    angle_pairs: tuple[tuple[int, int], ...]
-    hyperparameters: Hyperparameters
     reward_fn: RewardFn
     terminated_fn: StateFn
     library_fn: Callable[[], nn.Module]
+    angle_pairs: tuple[tuple[int, int], ...] = ()
+    max_episode_steps: int | None = None
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
     clamp_fn: StateFn | None = None
     progress_fn: StateFn | None = None
     solved_return: float | None = None
@@ -205,9 +157,20 @@ class Task:
                 f"Task {self.name!r}: limits must have {n} entries, got "
                 f"{len(self.limits_low)} and {len(self.limits_high)}."
             )
-        if len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim:
+        if (self.action_low is None) != (self.action_high is None):
+            raise ValueError(f"Task {self.name!r}: give both action bounds or neither.")
+        if self.action_low is not None and (
+            len(self.action_low) != self.action_dim or len(self.action_high) != self.action_dim
+        ):
             raise ValueError(
                 f"Task {self.name!r}: action bounds must have {self.action_dim} entries."
+            )
+        steps = self.max_episode_steps
+        bad = isinstance(steps, bool) or not isinstance(steps, int) or steps < 1
+        if steps is not None and bad:
+            raise ValueError(
+                f"Task {self.name!r}: max_episode_steps must be a positive int or None, got "
+                f"{steps!r}."
             )
         for pair in self.angle_pairs:
             if len(pair) != 2 or not all(0 <= i < n for i in pair):
@@ -274,7 +237,9 @@ class Task:
         """
         if self.progress_fn is None:
             return None
-        if length < self.hyperparameters.max_episode_steps:
+        if self.max_episode_steps is None:
+            raise ValueError(f"Task {self.name!r} has no max_episode_steps to compare with.")
+        if length < self.max_episode_steps:
             return True
         bound = self.best_return_without_goal
         return bound is not None and episode_return > bound

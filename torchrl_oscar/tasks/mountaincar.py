@@ -12,7 +12,7 @@ import math
 import torch
 from torch import nn
 
-from torchrl_oscar.tasks.base import Hyperparameters, Task
+from torchrl_oscar.tasks.base import Task
 
 __all__ = ["GOAL_POSITION", "GOAL_VELOCITY", "MOUNTAINCAR"]
 
@@ -67,15 +67,7 @@ MOUNTAINCAR = Task(
     limits_low=(MIN_POSITION, -MAX_SPEED),
     limits_high=(GOAL_POSITION, MAX_SPEED),
     angle_pairs=(),
-    hyperparameters=Hyperparameters(
-        ball_scale=0.1,
-        batch_size=512,
-        critic_lr=1e-3,
-        num_episodes=100,
-        max_episode_steps=999,
-        imagined_steps=5 * 1000,
-        alpha=None,
-    ),
+    max_episode_steps=999,
     reward_fn=_reward,
     terminated_fn=_terminated,
     library_fn=_library,

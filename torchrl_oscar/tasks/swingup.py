@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from torchrl_oscar.tasks.base import Hyperparameters, Task, tolerance
+from torchrl_oscar.tasks.base import Task, tolerance
 
 __all__ = ["SWINGUP"]
 
@@ -54,15 +54,7 @@ SWINGUP = Task(
     limits_low=(-5.0, -1.1, -1.1, -10.0, -10.0),
     limits_high=(5.0, 1.1, 1.1, 10.0, 10.0),
     angle_pairs=((1, 2),),
-    hyperparameters=Hyperparameters(
-        ball_scale=0.01,
-        batch_size=256,
-        critic_lr=1e-3,
-        num_episodes=300,
-        max_episode_steps=1000,
-        imagined_steps=4 * 1000,
-        alpha=0.2,
-    ),
+    max_episode_steps=1000,
     reward_fn=_reward,
     terminated_fn=_terminated,
     library_fn=_library,

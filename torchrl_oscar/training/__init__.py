@@ -5,8 +5,8 @@ from omegaconf import DictConfig
 
 from torchrl_oscar.training.config import ALGO_NAMES, CONF_DIR, ConfigError, compose, validate
 from torchrl_oscar.training.dreamer_loop import run_dreamer
-from torchrl_oscar.training.dyna import RunSummary
 from torchrl_oscar.training.dyna import run as run_dyna
+from torchrl_oscar.training.run_record import RunSummary
 
 __all__ = [
     "ALGO_NAMES",

@@ -4,25 +4,50 @@ The machinery is TorchRL's (:mod:`torchrl.checkpoint`): a :class:`~torchrl.check
 of the run's components (SAC learner with its optimisers, SINDy, the ball, the sampler's
 generator, the real envs' transition-noise generators, the replay buffers' filled rows
 (:class:`ReplayBufferRows`), the counters, :class:`~torchrl.checkpoint.GlobalRNGState`),
-saved by a :class:`~torchrl.checkpoint.RunCheckpointer` into ``<run_dir>/checkpoints/``. Each
-save is staged in a hidden folder and published with one rename, and the previous checkpoint is
-kept, so a kill at any moment leaves a whole checkpoint to resume from. On top of it, this module
-decides *whether* a run may continue: ``resume=<run_dir>`` needs a checkpoint there,
-``resume=auto`` continues only where one exists, and a resumed run may not change what the run
-is (:func:`check_same_run`).
+restored by a :class:`~torchrl.checkpoint.RunCheckpointer` from ``<run_dir>/checkpoints/``.
+
+A save is *sealed*: TorchRL writes it into a hidden folder, then its ``manifest.json`` gets an
+``integrity`` record (every file's size and sha256, and the sha256 of the manifest itself) and
+the folder is published with one rename. The last two complete checkpoints are kept. Before
+anything is loaded the newest one is verified against its record; a damaged one (a file cut
+short, changed or missing, as an interrupted copy of a run folder leaves) is set aside as
+``checkpoint-<episode>.damaged`` with a one-line warning naming what is wrong, and the run
+continues from the previous intact one; with none intact, :class:`DamagedCheckpointError`
+(a :class:`ConfigError`: ``oscar-train`` prints one line and exits 2). A checkpoint from before
+integrity records (no ``integrity`` in its manifest) is resumed after a check that its files
+are present, with a warning that it could not be verified.
+
+On top of it, this module decides *whether* a run may continue: ``resume=<run_dir>`` needs a
+checkpoint there, ``resume=auto`` continues only where one exists, and a resumed run may not
+change what the run is (:func:`check_same_run`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
+import os
+import re
 import shutil
+import uuid
 import warnings
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
-from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState, RunCheckpointer
+from torchrl.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    CheckpointOptions,
+    CheckpointRotation,
+    GlobalRNGState,
+    RunCheckpointer,
+)
 from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 from torchrl.data.replay_buffers.writers import RoundRobinWriter
@@ -31,16 +56,41 @@ from torchrl_oscar.training.config import ConfigError, flatten_config
 
 __all__ = [
     "CHECKPOINT_DIR",
+    "INTEGRITY_KEY",
     "RESUMABLE_CHANGES",
+    "CheckpointCheck",
+    "DamagedCheckpointError",
     "ReplayBufferRows",
     "RunCheckpoint",
     "check_same_run",
     "latest_checkpoint",
     "resume_requested",
+    "verify_checkpoint",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: the rotation folder inside a run folder
 CHECKPOINT_DIR = "checkpoints"
+
+#: the manifest's key for the sizes and checksums of a sealed checkpoint
+INTEGRITY_KEY = "integrity"
+
+_MANIFEST = "manifest.json"
+_PUBLISHED = re.compile(r"checkpoint-(\d+)")  # what TorchRL's rotation names a directory save
+
+#: Keys added to the run config after runs were made, with the value that reproduces how
+#: those runs trained: a run config without them resumes if the new config keeps that value
+#: (a callable computes the value from the saved config's flat keys).
+ADDED_KEYS: dict[str, Any] = {
+    "algo.loss.name": "sac",
+    "algo.loss.stacked": True,
+    "env.task._target_": "torchrl_oscar.tasks.get_task",
+    "env.task.name": lambda saved: saved.get("env.name"),
+    "env.make._target_": "torchrl_oscar.envs.make_env",
+    "env.make._partial_": True,
+    "env.make.name": lambda saved: saved.get("env.name"),
+}
 
 #: What a resumed run may change: its length, where and how it reports, and its speed knobs.
 RESUMABLE_CHANGES = (
@@ -122,16 +172,209 @@ def _rows_name(buffer_name: str) -> str:
     return f"{buffer_name}_rows"
 
 
+class DamagedCheckpointError(ConfigError):
+    """A run folder holds checkpoints but none intact: the message names the newest one and
+    what is wrong with its files (``oscar-train`` prints it on one line and exits 2)."""
+
+
+@dataclass(frozen=True)
+class CheckpointCheck:
+    """What :func:`verify_checkpoint` found.
+
+    Attributes:
+        path: the checkpoint folder.
+        problem: what is wrong (the file and how), ``None`` when it is intact.
+        sealed: whether its manifest holds an integrity record (sizes and sha256 of every
+            file); a checkpoint written before them is checked only for its files' presence.
+    """
+
+    path: Path
+    problem: str | None
+    sealed: bool
+
+    @property
+    def intact(self) -> bool:
+        return self.problem is None
+
+
+def _sha256(path: Path) -> str:
+    with path.open("rb") as file:
+        return hashlib.file_digest(file, "sha256").hexdigest()
+
+
+def _manifest_digest(manifest: Mapping[str, Any]) -> str:
+    """The sha256 of a manifest's canonical JSON, its own digest left out."""
+    body = dict(manifest)
+    body[INTEGRITY_KEY] = {
+        k: v for k, v in manifest[INTEGRITY_KEY].items() if k != "manifest_sha256"
+    }
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _seal(folder: Path) -> None:
+    """Record every file's size and sha256 (and the manifest's own sha256) in ``folder``'s
+    manifest; ``folder`` is an unpublished save."""
+    manifest_file = folder / _MANIFEST
+    manifest = json.loads(manifest_file.read_text(encoding="utf-8"))
+    files = {
+        file.relative_to(folder).as_posix(): {"size": file.stat().st_size, "sha256": _sha256(file)}
+        for file in sorted(folder.rglob("*"))
+        if file.is_file() and file != manifest_file
+    }
+    manifest[INTEGRITY_KEY] = {"algorithm": "sha256", "files": files}
+    manifest[INTEGRITY_KEY]["manifest_sha256"] = _manifest_digest(manifest)
+    manifest_file.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n", "utf-8")
+
+
+def verify_checkpoint(path: Path | str) -> CheckpointCheck:
+    """Check a checkpoint folder against its manifest's integrity record, reading every file.
+
+    A sealed checkpoint is intact when its manifest matches its own sha256 and every file it
+    records is there with the recorded size and sha256. A checkpoint from before integrity
+    records is accepted when TorchRL reads its manifest and every file that lists is present.
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl.checkpoint import Checkpoint
+        >>> with tempfile.TemporaryDirectory() as tmpdir:
+        ...     path = Checkpoint(value={"step": 1}).save(f"{tmpdir}/checkpoint-000000000001")
+        ...     check = verify_checkpoint(path)
+        >>> check.intact, check.sealed
+        (True, False)
+    """
+    path = Path(path)
+
+    def damaged(problem: str, sealed: bool = True) -> CheckpointCheck:
+        return CheckpointCheck(path, problem, sealed)
+
+    try:
+        manifest = json.loads((path / _MANIFEST).read_bytes())
+    except FileNotFoundError:
+        return damaged(f"{_MANIFEST} is missing", sealed=False)
+    except (OSError, ValueError) as error:  # undecodable bytes or JSON
+        return damaged(f"{_MANIFEST} is unreadable ({type(error).__name__})", sealed=False)
+    record = manifest.get(INTEGRITY_KEY) if isinstance(manifest, dict) else None
+    if record is None:
+        try:
+            Checkpoint.manifest(path)
+        except (CheckpointError, OSError, TypeError, ValueError) as error:
+            return damaged(f"{_MANIFEST}: {error}", sealed=False)
+        for component in manifest["components"].values():
+            for name in component["files"]:
+                if not (path / component["path"] / name).is_file():
+                    return damaged(f"{component['path']}/{name} is missing", sealed=False)
+        return CheckpointCheck(path, None, sealed=False)
+    try:
+        if _manifest_digest(manifest) != record["manifest_sha256"]:
+            return damaged(f"{_MANIFEST} does not match its recorded sha256")
+        files: dict[str, dict] = record["files"]
+        for name, expected in files.items():  # sizes first: cheap, and says "cut short"
+            file = path / name
+            if not file.is_file():
+                return damaged(f"{name} is missing")
+            size = file.stat().st_size
+            if size != expected["size"]:
+                return damaged(
+                    f"{name} holds {size} bytes, the manifest records {expected['size']}"
+                )
+        for name, expected in files.items():
+            if _sha256(path / name) != expected["sha256"]:
+                return damaged(f"{name} does not match its recorded sha256")
+    except (KeyError, TypeError, AttributeError):
+        return damaged(f"{_MANIFEST} holds a malformed {INTEGRITY_KEY} record")
+    return CheckpointCheck(path, None, sealed=True)
+
+
+def _published(directory: Path) -> list[Path]:
+    """The published checkpoint folders of a rotation directory, oldest first (by episode)."""
+    if not directory.is_dir():
+        return []
+    found = [
+        (int(match[1]), path)
+        for path in directory.iterdir()
+        if (match := _PUBLISHED.fullmatch(path.name)) and path.is_dir()
+    ]
+    return [path for _, path in sorted(found)]
+
+
+def _newest_intact(run_dir: Path | str) -> tuple[CheckpointCheck | None, list[CheckpointCheck]]:
+    """The newest intact checkpoint of a run folder (``None`` if there is none) and the damaged
+    ones newer than it, newest first."""
+    damaged = []
+    for path in reversed(_published(Path(run_dir) / CHECKPOINT_DIR)):
+        check = verify_checkpoint(path)
+        if check.intact:
+            return check, damaged
+        damaged.append(check)
+    return None, damaged
+
+
+def _no_intact_checkpoint(damaged: list[CheckpointCheck]) -> DamagedCheckpointError:
+    newest, *older = damaged
+    also = "".join(f"; {c.path.name}: {c.problem}" for c in older)
+    return DamagedCheckpointError(
+        f"resume: checkpoint {newest.path} is damaged ({newest.problem}){also}; no intact "
+        f"checkpoint is left in {newest.path.parent} (restore the run folder from a copy, or "
+        "start the run afresh in another run_dir)"
+    )
+
+
 def _remove_unfinished_saves(directory: Path) -> None:
-    """Delete what a killed save left behind (TorchRL's hidden ``.checkpoint-*`` stage, backup
-    and delete folders); published checkpoints are never hidden."""
-    for debris in directory.glob(".checkpoint-*"):
+    """Delete what a killed save left behind (its hidden ``.checkpoint-*`` folders: TorchRL's
+    stage, an unsealed save, a backup or a delete; ``..checkpoint-*``: TorchRL's stage of an
+    unsealed save); published checkpoints are never hidden."""
+    for debris in directory.glob(".*checkpoint-*"):
         shutil.rmtree(debris, ignore_errors=True)
 
 
 def latest_checkpoint(run_dir: Path | str) -> Path | None:
-    """The newest complete checkpoint of a run folder, or ``None``."""
-    return CheckpointRotation(Path(run_dir) / CHECKPOINT_DIR, keep_last=1).latest()
+    """The newest intact checkpoint of a run folder (each candidate verified, newest first),
+    or ``None`` when it holds none.
+
+    Raises:
+        DamagedCheckpointError: it holds checkpoints, none of them intact.
+    """
+    check, damaged = _newest_intact(run_dir)
+    if check is None and damaged:
+        raise _no_intact_checkpoint(damaged)
+    return None if check is None else check.path
+
+
+class _SealedRotation(CheckpointRotation):
+    """TorchRL's rotation, with each save sealed (:func:`_seal`) before it is published."""
+
+    def save(
+        self,
+        checkpoint: Checkpoint,
+        *,
+        step: int,
+        metadata: Mapping[str, Any] | None = None,
+        components: Collection[str] | None = None,
+        component_options: Mapping[str, CheckpointOptions] | None = None,
+    ) -> Path:
+        self._validate_step(step)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        destination = self._checkpoint_path(step, "directory")
+        unsealed = self.directory / f".{destination.name}.unsealed-{uuid.uuid4().hex}"
+        backup = self.directory / f".{destination.name}.backup-{uuid.uuid4().hex}"
+        try:
+            checkpoint.save(
+                unsealed,
+                components=components,
+                component_options=component_options,
+                format="directory",
+                metadata=metadata,
+            )
+            _seal(unsealed)
+            if destination.exists():  # a save of the same episode again
+                os.replace(destination, backup)
+            os.replace(unsealed, destination)
+        finally:
+            for debris in (unsealed, backup):
+                shutil.rmtree(debris, ignore_errors=True)
+        self.prune()
+        return destination
 
 
 class RunCheckpoint:
@@ -143,12 +386,13 @@ class RunCheckpoint:
         run_state: a JSON-compatible dict (counters, the logger's run id, ...) restored in
             place.
         every: episodes between scheduled saves.
-        keep_last: complete checkpoints kept. One is enough: a save is published before the
-            older one is pruned, so a kill at any moment leaves a complete one.
+        keep_last: complete checkpoints kept. Two: a save is published before the oldest is
+            pruned, so a kill at any moment leaves a complete one, and a damaged newest one
+            leaves the previous one to fall back to.
     """
 
     def __init__(
-        self, run_dir: Path, components: Any, run_state: dict, *, every: int, keep_last: int = 1
+        self, run_dir: Path, components: Any, run_state: dict, *, every: int, keep_last: int = 2
     ) -> None:
         c = components
         # this seed's slice of the (possibly K-seed) learner: a single-seed run's state
@@ -170,7 +414,7 @@ class RunCheckpoint:
         buffers: dict[str, Any] | None = None,
         envs: tuple[Any, Any] | None = None,
         every: int,
-        keep_last: int = 1,
+        keep_last: int = 2,
     ) -> RunCheckpoint:
         """The checkpoint of a run made of other parts (objects with ``state_dict`` /
         ``load_state_dict``; ``buffers``: replay buffers, not saved while empty; ``envs``: the
@@ -208,21 +452,51 @@ class RunCheckpoint:
         self._run_state = run_state
         self.run_dir = Path(run_dir)
         _remove_unfinished_saves(self.run_dir / CHECKPOINT_DIR)
-        latest = latest_checkpoint(self.run_dir)
         self._runner = RunCheckpointer(
             self.checkpoint,
-            directory=self.run_dir / CHECKPOINT_DIR,
+            directory=None,  # saves go through the sealed rotation below
             interval=int(every),
-            keep_last=keep_last,
             # an empty buffer is not saved; an old checkpoint holds the bare names
             optional=(*buffers, *map(_rows_name, buffers)),
-            resume_path=latest,
         )
+        self._runner.rotation = _SealedRotation(self.run_dir / CHECKPOINT_DIR, keep_last=keep_last)
         self.resumed = False
 
     def restore(self, *, map_location: Any = None) -> bool:
-        """Load the newest checkpoint into the components (the RNG states last); ``False``
-        when there is none."""
+        """Verify, then load the newest intact checkpoint into the components (the RNG states
+        last); ``False`` when there is none.
+
+        A damaged newer checkpoint is set aside as ``<name>.damaged`` with a one-line warning
+        naming the file and what is wrong.
+
+        Raises:
+            DamagedCheckpointError: checkpoints exist, none of them intact.
+        """
+        check, damaged = _newest_intact(self.run_dir)
+        if check is None:
+            if damaged:
+                raise _no_intact_checkpoint(damaged)
+            self.resumed = False
+            return False
+        for bad in damaged:
+            aside = bad.path.with_name(f"{bad.path.name}.damaged")
+            if aside.exists():
+                aside = aside.with_name(f"{aside.name}-{uuid.uuid4().hex[:8]}")
+            os.replace(bad.path, aside)
+            _log.warning(
+                "resume: checkpoint %s is damaged (%s); set aside as %s, resuming from %s",
+                bad.path,
+                bad.problem,
+                aside.name,
+                check.path.name,
+            )
+        if not check.sealed:
+            _log.warning(
+                "resume: checkpoint %s has no integrity record (written before checkpoints "
+                "held sizes and sha256); its files are present but could not be verified",
+                check.path,
+            )
+        self._runner.resume_path = check.path
         self.resumed = self._runner.restore(map_location=map_location)
         if self.resumed and self._sindy is not None:  # the column names SINDy was fitted with
             self._sindy.input_names = self._run_state["sindy_input_names"]
@@ -234,7 +508,8 @@ class RunCheckpoint:
         self.checkpoint.load(self._runner.resume_path, components={"rng"})
 
     def save(self, episode: int, *, force: bool = False) -> Path | None:
-        """Save after ``episode`` when the period has passed (or ``force``, at the end)."""
+        """Save (sealed) after ``episode`` when the period has passed (or ``force``, at the
+        end); the oldest checkpoints past ``keep_last`` are pruned."""
         if self._sindy is not None:
             self._run_state["sindy_input_names"] = self._sindy.input_names
         self._runner.exclude = frozenset(self._buffers) | {
@@ -244,7 +519,12 @@ class RunCheckpoint:
 
     @staticmethod
     def saved_run_state(run_dir: Path) -> dict:
-        """The counters of the newest checkpoint, read without building the run."""
+        """The counters of the newest intact checkpoint, read without building the run.
+
+        Raises:
+            FileNotFoundError: the run folder holds no checkpoint.
+            DamagedCheckpointError: it holds checkpoints, none of them intact.
+        """
         path = latest_checkpoint(run_dir)
         if path is None:
             raise FileNotFoundError(f"no checkpoint in {Path(run_dir) / CHECKPOINT_DIR}")
@@ -252,7 +532,7 @@ class RunCheckpoint:
 
 
 def resume_requested(resume: str | None, run_dir: Path) -> bool:
-    """Whether this run continues ``run_dir`` from its newest checkpoint.
+    """Whether this run continues ``run_dir`` from its newest intact checkpoint.
 
     ``resume=<run_dir>`` (then ``run_dir`` is that folder) must hold a checkpoint;
     ``resume=auto`` continues only where one exists, so a sweep with fixed job folders
@@ -260,6 +540,7 @@ def resume_requested(resume: str | None, run_dir: Path) -> bool:
 
     Raises:
         ConfigError: a named run folder holds no complete checkpoint.
+        DamagedCheckpointError: the run folder holds checkpoints, none of them intact.
     """
     if resume is None:
         return False
@@ -290,6 +571,9 @@ def check_same_run(saved_config: Path, cfg: DictConfig) -> None:
         return  # a run from before config.yaml was written: nothing to compare
     before = flatten_config(OmegaConf.to_container(OmegaConf.load(saved_config)))
     now = flatten_config(OmegaConf.to_container(run_config(cfg)))
+    # a run from before a key was added trained as its ADDED_KEYS value says
+    added = {k: v(before) if callable(v) else v for k, v in ADDED_KEYS.items() if k in now}
+    before = {**added, **before}
     changed = [
         f"{key}: {before.get(key, '<absent>')!r} -> {now.get(key, '<absent>')!r}"
         for key in sorted(set(before) | set(now))

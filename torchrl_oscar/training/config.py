@@ -20,7 +20,6 @@ from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.envs.model_env import ON_LIMITS
 from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
 from torchrl_oscar.modules.sampler import NULL_SPACES
-from torchrl_oscar.tasks import TASK_NAMES
 
 __all__ = [
     "ALGO_NAMES",
@@ -31,6 +30,7 @@ __all__ = [
     "seed_configs",
     "seed_tag",
     "seeds_of",
+    "stacked_sac",
     "validate",
 ]
 
@@ -58,6 +58,18 @@ def model_kind(cfg: DictConfig) -> str:
     models sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre), ``"latent"``
     (DreamerV3's world model) or ``"none"``."""
     return MODEL_KINDS[cfg.algo.name]
+
+
+#: the losses ``algo/loss`` offers (conf/algo/loss/)
+LOSS_NAMES = ("sac", "td3")
+
+
+def stacked_sac(cfg: DictConfig) -> bool:
+    """Whether the run trains with the stacked K-seed :class:`~torchrl_oscar.agents.SACLearner`
+    (``algo/loss=sac`` with ``algo.loss.stacked``; also a run config from before the loss was a
+    choice, which has no ``algo.loss``), rather than one TorchRL loss per seed."""
+    loss = OmegaConf.select(cfg, "algo.loss")
+    return loss is None or (loss.name == "sac" and bool(loss.get("stacked", True)))
 
 
 def _run_dir_or_default(resume, default):
@@ -147,11 +159,11 @@ def _positive_float(cfg: DictConfig, key: str, *, allow_zero: bool = False) -> N
 
 def validate(cfg: DictConfig) -> None:
     """Check a composed run config; raise :class:`ConfigError` on the first bad value."""
-    if cfg.env.name not in TASK_NAMES:
-        _fail("env.name", cfg.env.name, f"allowed: {', '.join(TASK_NAMES)}")
+    _check_env(cfg)
     if cfg.algo.name not in ALGO_NAMES:
         _fail("algo.name", cfg.algo.name, f"allowed: {', '.join(ALGO_NAMES)}")
     _check_paper_settings(cfg)
+    _check_device(cfg)
     kind = model_kind(cfg)
     if cfg.algo.model_in_state and kind == "none":
         _fail("algo.model_in_state", True, "needs a model (algo oscar or sindy_sac)")
@@ -240,6 +252,28 @@ def _check_sac_family(cfg: DictConfig, kind: str) -> None:
         value = cfg.algo.sac[key]
         if not (isinstance(value, int | float) and 0 < value <= 1):
             _fail(f"algo.sac.{key}", value, "must lie in (0, 1]")
+    _check_loss(cfg)
+
+
+def _check_loss(cfg: DictConfig) -> None:
+    """``algo.loss``: a known loss, its settings in range; bf16 and compile need the stacked
+    SAC learner (the loss learners run TorchRL's modules as they are)."""
+    loss = OmegaConf.select(cfg, "algo.loss")
+    if loss is None:
+        return
+    if loss.get("name") not in LOSS_NAMES:
+        _fail("algo.loss.name", loss.get("name"), f"allowed: {', '.join(LOSS_NAMES)}")
+    if loss.name == "td3":
+        for key in ("policy_noise", "noise_clip", "exploration_noise"):
+            _positive_float(cfg, f"algo.loss.{key}", allow_zero=True)
+        _positive_int(cfg, "algo.loss.policy_delay")
+        if loss.get("stacked", False):
+            _fail("algo.loss.stacked", True, "only SAC has a stacked learner (algo/loss=sac)")
+    if not stacked_sac(cfg):
+        if cfg.get("precision", "fp32") != "fp32":
+            _fail("precision", cfg.precision, "bf16 needs algo/loss=sac, algo.loss.stacked=true")
+        if cfg.get("compile", False):
+            _fail("compile", cfg.compile, "needs algo/loss=sac, algo.loss.stacked=true")
 
 
 def _check_dreamer(cfg: DictConfig) -> None:
@@ -266,6 +300,29 @@ def _check_dreamer(cfg: DictConfig) -> None:
         raise ConfigError(f"algo.dreamer: {error}") from None
 
 
+def _check_device(cfg: DictConfig) -> None:
+    """``device``: a torch device this torch build and machine offer (``cpu``; ``cuda`` /
+    ``cuda:N`` with a visible CUDA device N; ``mps`` where available), named with what is
+    offered instead of failing deep in the first ``.to(device)``."""
+    import torch
+
+    value = cfg.get("device", "cpu")
+    offered = ["cpu"]
+    cuda_count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    offered += ["cuda"] * bool(cuda_count) + [f"cuda:{i}" for i in range(cuda_count)]
+    if torch.backends.mps.is_available():
+        offered.append("mps")
+    build = f"torch {torch.__version__}"
+    build += " (no CUDA in this build)" if torch.version.cuda is None else ""
+    try:
+        device = torch.device(str(value))
+    except (RuntimeError, TypeError):
+        _fail("device", value, f"not a torch device; {build} offers {', '.join(offered)}")
+    if device.type == "cpu" or str(device) in offered:
+        return
+    _fail("device", value, f"not available here; {build} offers {', '.join(offered)}")
+
+
 def _check_seeds(cfg: DictConfig) -> None:
     """``seed``: an int >= 0, or a non-empty list of distinct ints >= 0 (K seeds, one process)."""
     seed = cfg.seed
@@ -290,6 +347,24 @@ def _check_noise(cfg: DictConfig) -> None:
         NoiseConfig.parse(OmegaConf.to_container(noise, resolve=True))
     except NoiseConfigError as error:
         _fail(f"env.noise.{error.field}", error.value, error.rule)
+
+
+def _check_env(cfg: DictConfig) -> None:
+    """``env``: the task (``env.task``, or the paper's ``env.name``) builds and is named
+    ``env.name``; ``env.make``'s ``_target_`` imports and is partial (the env is not built
+    here); the episode length is known (``env.max_steps`` or the task's)."""
+    # factories imports this module: imported here, when validating
+    from torchrl_oscar.training.factories import check_target, episode_steps, make_task
+
+    task = make_task(cfg)
+    make = OmegaConf.select(cfg, "env.make")
+    if make is not None:
+        target = make.get("_target_") if isinstance(make, DictConfig) else None
+        check_target(target, "env.make._target_")
+        if make.get("_partial_") is not True:
+            _fail("env.make._partial_", make.get("_partial_"), "must be true (an env factory)")
+    if cfg.env.max_steps is None:
+        episode_steps(cfg, task)
 
 
 def _check_paper_settings(cfg: DictConfig) -> None:

@@ -37,19 +37,20 @@ from torchrl_oscar.agents.dreamer import (
     make_dreamer_v3,
 )
 from torchrl_oscar.results import ResultsWriter
-from torchrl_oscar.tasks import Task, get_task
+from torchrl_oscar.tasks import Task
 from torchrl_oscar.training.checkpointing import RunCheckpoint, run_config
 from torchrl_oscar.training.config import seed_configs, validate
-from torchrl_oscar.training.dyna import (
+from torchrl_oscar.training.evaluation import evaluate_policy
+from torchrl_oscar.training.factories import make_real_envs, make_task
+from torchrl_oscar.training.loggers import logger_state, make_logger
+from torchrl_oscar.training.run_lock import hold_run_folders
+from torchrl_oscar.training.run_record import (
     RunSummary,
     close_logger,
-    evaluate_policy,
     resume_state,
     run_metadata,
     stop_reason,
 )
-from torchrl_oscar.training.factories import make_real_envs
-from torchrl_oscar.training.loggers import logger_state, make_logger
 
 __all__ = ["run_dreamer"]
 
@@ -58,16 +59,18 @@ def run_dreamer(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     """Train DreamerV3 as ``cfg`` says (``algo=dreamerv3``); one :class:`RunSummary` per seed.
 
     A SIGTERM or SIGINT lets the current episode finish, writes a checkpoint and returns with
-    :attr:`RunSummary.stopped_by` set; ``resume=<run_dir>`` continues from there.
+    :attr:`RunSummary.stopped_by` set; ``resume=<run_dir>`` continues from there. The run
+    folders are locked for the run (:func:`~torchrl_oscar.training.run_lock.hold_run_folders`):
+    a second process training into them is refused.
     """
     validate(cfg)
     with open_dict(cfg):
         cfg.run_dir = str(cfg.run_dir)  # resolve ${now} once for every seed
     torch.set_num_threads(int(cfg.threads))
     summaries = []
-    with StopOnSignal() as stop:
+    with hold_run_folders(cfg), StopOnSignal() as stop:
         for one in seed_configs(cfg):
-            summaries.append(_run_seed(one, get_task(cfg.env.name), stop))
+            summaries.append(_run_seed(one, make_task(cfg), stop))
             if summaries[-1].stopped_by is not None:
                 break
     return summaries if not isinstance(cfg.seed, int) else summaries[0]

@@ -1,0 +1,268 @@
+"""A run's lifecycle and files, shared by the Dyna and DreamerV3 loops.
+
+A :class:`SeedRecord` is one seed's side of a run: its folder (``config.yaml``,
+``results.csv``, ``run.json``, ``equations.txt``), its logger, its checkpoint and its counters.
+:func:`resume_state` decides whether a run starts, continues or is already done;
+:func:`stop_reason` whether a seed stops early (``stop_at_return``, ``stop_when_held``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_oscar.results import (
+    METADATA_FILE,
+    ResultsWriter,
+    RunMetadata,
+    git_commit,
+    held_for,
+    read_metadata,
+    write_text_atomically,
+)
+from torchrl_oscar.tasks import Task
+from torchrl_oscar.training.checkpointing import (
+    RunCheckpoint,
+    check_same_run,
+    latest_checkpoint,
+    resume_requested,
+    run_config,
+)
+from torchrl_oscar.training.config import ConfigError, model_kind
+from torchrl_oscar.training.loggers import is_wandb, logger_state, make_logger
+
+__all__ = [
+    "RunSummary",
+    "SeedRecord",
+    "close_logger",
+    "resume_state",
+    "run_metadata",
+    "stop_reason",
+]
+
+
+@dataclass
+class RunSummary:
+    """What a loop returns per seed: where things are and the per-episode numbers."""
+
+    run_dir: Path
+    returns: list[float] = field(default_factory=list)
+    first_losses: dict[str, float] = field(default_factory=dict)
+    last_metrics: dict[str, float] = field(default_factory=dict)
+    #: the signal (``"SIGTERM"``, ``"SIGINT"``) that stopped the run early, if any
+    stopped_by: str | None = None
+    #: why the run stopped before its last episode: ``"stop_at_return"`` or ``"held_goal"``
+    #: (``stop_when_held``), ``None`` if it did not
+    stop_reason: str | None = None
+
+
+def resume_state(cfg: DictConfig) -> str | None:
+    """``"resume"``, ``"done"`` (a sweep rerun over a finished job) or ``None`` (fresh)."""
+    run_dir = Path(str(cfg.run_dir))
+    if resume_requested(cfg.resume, run_dir):
+        check_same_run(run_dir / "config.yaml", cfg)
+        saved_state = RunCheckpoint.saved_run_state(run_dir)
+        stopped = saved_state.get("finished") and _stop_still_on(cfg, saved_state)
+        if saved_state["episode"] >= cfg.episodes or stopped:
+            done = f"all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
+            if stopped and saved_state["episode"] < cfg.episodes:
+                reason = saved_state.get("stop_reason") or "stop_at_return"
+                done = f"stopped after episode {saved_state['episode']} ({reason})"
+            print(f"{run_dir}: {done}")
+            return "done"
+        return "resume"
+    if latest_checkpoint(run_dir) is not None:
+        raise ConfigError(
+            f"run_dir={str(run_dir)!r} already holds a run's checkpoint: continue it with "
+            f"resume={run_dir} (or resume=auto), or choose another run_dir"
+        )
+    return None
+
+
+def stop_reason(cfg: DictConfig, results: ResultsWriter, eval_return: float | None) -> str | None:
+    """Why a seed stops after the episode ``results`` has just recorded, or ``None``:
+
+    * ``"stop_at_return"``: its training or evaluation return reached ``stop_at_return``;
+    * ``"held_goal"``: it has solved the task (a training or evaluation return reached the
+      task's ``solved_return``) and its last ``stop_when_held`` training returns all reached
+      ``held_return`` (default: ``solved_return``); ``run.json`` records it
+      (:meth:`ResultsWriter.record_held_goal`), so the analysis can carry the run forward and
+      mark it. Requiring the solve first keeps "episodes until solved" unbiased: a stopped
+      seed can no longer solve.
+    """
+    best = max(results.returns[-1], -float("inf") if eval_return is None else eval_return)
+    if cfg.stop_at_return is not None and best >= cfg.stop_at_return:
+        return "stop_at_return"
+    hold, solved = cfg.get("stop_when_held"), results.metadata.solved_return
+    bar = solved if cfg.get("held_return") is None else cfg.held_return
+    has_solved = solved is not None and results.best_return >= solved
+    if has_solved and held_for(results.returns, hold, bar):
+        results.record_held_goal(hold, bar, budget=int(cfg.episodes))
+        return "held_goal"
+    return None
+
+
+def _stop_still_on(cfg: DictConfig, saved_state: dict) -> bool:
+    """Whether the rule that stopped a finished run still holds in ``cfg`` (a rerun without it
+    continues the run); checkpoints from before ``stop_when_held`` were stopped at a return."""
+    if saved_state.get("stop_reason", "stop_at_return") == "held_goal":
+        return cfg.get("stop_when_held") is not None
+    return cfg.stop_at_return is not None
+
+
+def run_metadata(
+    cfg: DictConfig, task: Task, run_dir: Path, *, resumed_after: int | None
+) -> RunMetadata:
+    """What ``run.json`` records; a resume appends ``{after_episode, commit}`` to the run's."""
+    commit = git_commit()
+    if resumed_after is not None and (run_dir / METADATA_FILE).is_file():
+        metadata = read_metadata(run_dir)
+        metadata.resumes.append({"after_episode": resumed_after, "commit": commit})
+        metadata.held_goal = None  # the run goes on; a later stop records itself again
+        return metadata
+    samples_models = model_kind(cfg) == "ensemble"  # only then is λ part of what the run is
+    noise = OmegaConf.select(cfg, "env.noise") or {}
+    train_ratio = OmegaConf.select(cfg, "algo.train_ratio")
+    return RunMetadata(
+        env=task.name,
+        algo=cfg.algo.name,
+        seed=int(cfg.seed),
+        ball_scale=float(cfg.algo.ball.scale) if samples_models else None,
+        commit=commit,
+        solved_return=task.solved_return,
+        noise_family=str(noise.get("family", "none")),
+        noise_scale=float(noise.get("scale", 0.0)),
+        train_ratio=None if train_ratio is None else float(train_ratio),
+        precision=str(cfg.get("precision", "fp32")),
+    )
+
+
+def close_logger(logger) -> None:
+    """Flush and close the logger's backend (W&B writes its offline run at ``finish``)."""
+    experiment = getattr(logger, "experiment", None)
+    for method in ("finish", "close"):
+        if callable(getattr(experiment, method, None)):
+            getattr(experiment, method)()
+            return
+
+
+class SeedRecord:
+    """One seed's run folder, logger, checkpoint and counters (:attr:`state`, what the
+    checkpoint holds besides the components).
+
+    Args:
+        cfg: the seed's config (an int ``seed``).
+        task: the task (for ``run.json``).
+        checkpoint: builds the seed's :class:`RunCheckpoint` from ``run_dir=`` and
+            ``run_state=`` (the counters it saves with the components).
+        resume: :func:`resume_state`'s answer (``"resume"`` or ``None``).
+        summary: the :class:`RunSummary` to fill.
+    """
+
+    def __init__(
+        self, cfg: DictConfig, task: Task, checkpoint, resume: str | None, summary: RunSummary
+    ) -> None:
+        self.cfg, self.summary = cfg, summary
+        self.run_dir = run_dir = Path(str(cfg.run_dir))
+        self.state: dict[str, Any] = {
+            "episode": 0,
+            "env_steps": 0,
+            "wall_s": 0.0,
+            "logger": {},
+            "finished": False,
+        }
+        self.checkpoint: RunCheckpoint = checkpoint(run_dir=run_dir, run_state=self.state)
+        resumed_after = None
+        if resume:
+            # tensors load onto the devices they were saved from and are copied into the live
+            # objects (a resume may change `device`); the RNG states are drawn again later
+            self.checkpoint.restore()
+            resumed_after = self.state["episode"]
+        run_dir.mkdir(parents=True, exist_ok=True)
+        name = "config_resumed.yaml" if resume else "config.yaml"
+        OmegaConf.save(run_config(cfg), run_dir / name)
+        metadata = run_metadata(cfg, task, run_dir, resumed_after=resumed_after)
+        self.results = ResultsWriter(run_dir, metadata, resume_after=resumed_after)
+        _keep_equations_up_to(run_dir, resumed_after)
+        resume_step = self.state["env_steps"] if resume else None
+        self.logger = make_logger(cfg, run_dir, resume_step=resume_step, saved=self.state["logger"])
+        if self.logger is not None and not resume:
+            self.logger.log_hparams(run_config(cfg))
+        self.started = time.perf_counter() - self.state["wall_s"]
+        #: this seed has finished (solved, or all episodes done) and sits out the updates
+        self.finished = False
+
+    @property
+    def episode(self) -> int:
+        """The next episode (0-based): episodes done so far."""
+        return int(self.state["episode"])
+
+    def write_equations(self, sindy, task: Task) -> None:
+        """Append the fitted model's equations after this episode to ``equations.txt`` (and
+        as a W&B table), its inputs named after the task's states and ``a0, a1, ...``."""
+        observation_names = task.observation_names
+        names = list(observation_names) + [f"a{i}" for i in range(task.action_dim)]
+        sindy.input_names = names
+        lines = sindy.equations(precision=4)
+        env_steps, episode = self.state["env_steps"], self.episode
+        with (self.run_dir / "equations.txt").open("a") as f:
+            f.write(f"# episode {episode + 1}, env steps {env_steps}, fit {int(sindy.n_fits)}\n")
+            f.write("\n".join(lines) + "\n\n")
+        if is_wandb(self.logger):
+            import wandb
+
+            table = wandb.Table(columns=["episode", "state", "equation"])
+            for name, line in zip(observation_names, lines, strict=True):
+                table.add_data(episode + 1, name, line)
+            self.logger.log_metrics({"model/equations": table}, step=env_steps)
+
+    def finish_episode(self, length: int, metrics: dict, eval_return: float | None) -> None:
+        """Write the results row and the logs of the episode just done; decide whether the seed
+        stops; set what its checkpoint will hold."""
+        cfg, state = self.cfg, self.state
+        state["episode"] += 1
+        state["wall_s"] = time.perf_counter() - self.started
+        episode_return = metrics["train/return"]
+        self.results.write(
+            {
+                "episode": state["episode"],
+                "env_steps": state["env_steps"],
+                "return": episode_return,
+                "length": length,
+                "wall_s": round(state["wall_s"], 3),
+                "eval_return": "" if eval_return is None else eval_return,
+            }
+        )
+        if self.logger is not None:
+            self.logger.log_metrics(metrics, step=state["env_steps"])
+        summary = self.summary
+        summary.returns.append(episode_return)
+        summary.last_metrics = metrics
+        if not summary.first_losses:
+            summary.first_losses = {k: v for k, v in metrics.items() if k.startswith("loss/")}
+        reason = stop_reason(cfg, self.results, eval_return)
+        summary.stop_reason = reason
+        self.finished = reason is not None or state["episode"] == cfg.episodes
+        state["finished"] = reason is not None
+        state["stop_reason"] = reason
+        state["logger"] = logger_state(self.logger)
+
+    def close(self) -> None:
+        self.results.close()
+        close_logger(self.logger)
+
+
+def _keep_equations_up_to(run_dir: Path, episode: int | None) -> None:
+    """On resume, drop the ``equations.txt`` blocks written after the checkpoint (their
+    episodes are about to be redone); a fresh run starts the file empty."""
+    path = run_dir / "equations.txt"
+    if episode is None or not path.is_file():
+        path.unlink(missing_ok=True)
+        return
+    blocks = [b for b in path.read_text().split("\n\n") if b.strip()]
+    kept = [b for b in blocks if int(b.split(",", 1)[0].removeprefix("# episode ")) <= episode]
+    write_text_atomically(path, "".join(b + "\n\n" for b in kept))
