@@ -59,10 +59,10 @@ def _error_lines(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.strip()]
 
 
-def _paused_in_its_loop(process, run_dir: Path) -> None:
-    """Wait until ``process`` has written its first results row (it holds the run folder and
-    is training), then stop it there with SIGSTOP."""
-    wait_for_rows(run_dir, 1, process, timeout=300)
+def _paused_in_its_loop(process, run_dir: Path, rows: int = 1) -> None:
+    """Wait until ``process`` has written ``rows`` results rows (it holds the run folder and
+    is training; past row 1, a checkpoint is there too), then stop it with SIGSTOP."""
+    wait_for_rows(run_dir, rows, process, timeout=300)
     process.send_signal(signal.SIGSTOP)
 
 
@@ -91,15 +91,15 @@ def test_a_second_writer_is_refused_in_one_line_and_the_first_runs_on_undisturbe
 
 def test_a_second_dreamer_writer_is_refused_and_the_first_runs_on_undisturbed(tmp_path) -> None:
     run_dir = tmp_path / "run"
-    first = train_cli(*_dreamer(run_dir, "episodes=3"))
+    first = train_cli(*_dreamer(run_dir, "episodes=2"))
     try:
         _paused_in_its_loop(first, run_dir)
         with pytest.raises(RunFolderBusy, match=rf"in use by another process: pid {first.pid}"):
-            run(compose(_dreamer(run_dir, "episodes=3", "resume=auto")))
+            run(compose(_dreamer(run_dir, "episodes=2", "resume=auto")))
     finally:
         first.send_signal(signal.SIGCONT)
     assert first.wait(timeout=300) == 0, first.communicate()
-    run(compose(_dreamer(tmp_path / "straight", "episodes=3")))
+    run(compose(_dreamer(tmp_path / "straight", "episodes=2")))
     assert _rows(run_dir) == _rows(tmp_path / "straight")
 
 
@@ -107,10 +107,10 @@ def test_a_seed_list_holds_its_parent_and_seed_folders_and_a_sigkilled_lock_bloc
     tmp_path,
 ) -> None:
     run_dir = tmp_path / "run"
-    seeds = ["seed=[0,1]", "episodes=3"]
+    seeds = ["seed=[0,1]", "episodes=4"]
     first = train_cli(*tiny("sac", "acrobot", run_dir, *FAST, *seeds))
     try:
-        _paused_in_its_loop(first, run_dir / "seed0")
+        _paused_in_its_loop(first, run_dir / "seed0", rows=2)  # both seeds checkpointed
         with pytest.raises(RunFolderBusy, match=rf"run_dir='{run_dir}' is in use"):
             run(compose(tiny("sac", "acrobot", run_dir, *FAST, *seeds, "resume=auto")))
         one = run_dir / "seed1"  # a single-seed run into one of its seed folders
@@ -121,12 +121,11 @@ def test_a_seed_list_holds_its_parent_and_seed_folders_and_a_sigkilled_lock_bloc
         first.wait(timeout=60)
     holder = json.loads((run_dir / LOCK_FILE).read_text())
     assert (holder["pid"], holder["host"]) == (first.pid, socket.gethostname())
-    resumed = train_cli(*tiny("sac", "acrobot", run_dir, *FAST, *seeds, "resume=auto"))
-    _, err = resumed.communicate(timeout=300)
-    assert resumed.returncode == 0, err[-3000:]
+    run(compose(tiny("sac", "acrobot", run_dir, *FAST, *seeds, "resume=auto")))  # not blocked
     run(compose(tiny("sac", "acrobot", tmp_path / "straight", *FAST, *seeds)))
     for seed in ("seed0", "seed1"):
         assert _rows(run_dir / seed) == _rows(tmp_path / "straight" / seed)
+        assert read_run(run_dir / seed)[0].resumes  # continued from its checkpoint
     assert (run_dir / LOCK_FILE).read_text() == ""  # released at the end: no holder named
 
 

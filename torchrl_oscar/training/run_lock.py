@@ -22,6 +22,7 @@ import contextlib
 import errno
 import fcntl
 import json
+import logging
 import os
 import socket
 from collections.abc import Iterator
@@ -36,6 +37,11 @@ __all__ = ["LOCK_FILE", "RunFolderBusy", "hold_run_folder", "hold_run_folders"]
 
 #: the lock file inside a run folder
 LOCK_FILE = ".run.lock"
+
+#: what ``flock`` fails with where a file system has no locks (e.g. NFS without a lock daemon)
+_NO_LOCKS = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOTSUP, errno.ENOSYS}
+
+_log = logging.getLogger(__name__)
 
 
 class RunFolderBusy(ConfigError):
@@ -74,26 +80,48 @@ def hold_run_folder(folder: Path | str) -> Iterator[Path]:
     path = folder / LOCK_FILE
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as error:
-            if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise
-            raise RunFolderBusy(
-                f"run_dir={str(folder)!r} is in use by another process: {_holder_of(fd)} holds "
-                f"{path}; a second writer would mix two runs' results and checkpoints (wait "
-                "for it to end, or stop it, then resume=auto)"
-            ) from None
-        since = datetime.now(UTC).isoformat(timespec="seconds")
-        record = {"pid": os.getpid(), "host": socket.gethostname(), "since": since}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, (json.dumps(record) + "\n").encode(), 0)
+        locked = _lock(fd, folder, path)
+        if locked:
+            since = datetime.now(UTC).isoformat(timespec="seconds")
+            record = {"pid": os.getpid(), "host": socket.gethostname(), "since": since}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(record) + "\n").encode(), 0)
         try:
             yield path
         finally:
-            os.ftruncate(fd, 0)  # released: the file names no holder
+            if locked:
+                os.ftruncate(fd, 0)  # released: the file names no holder
     finally:
         os.close(fd)  # releases the lock
+
+
+def _lock(fd: int, folder: Path, path: Path) -> bool:
+    """Take the lock on ``fd``: ``True``; ``False`` where the file system has no locks (with a
+    warning: the run goes on unguarded).
+
+    Raises:
+        RunFolderBusy: another process holds it.
+    """
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except OSError as error:
+        if error.errno in _NO_LOCKS:
+            _log.warning(
+                "run_dir=%r: its file system cannot lock %s (%s); running without the "
+                "one-writer guard",
+                str(folder),
+                path,
+                os.strerror(error.errno),
+            )
+            return False
+        if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise
+    raise RunFolderBusy(
+        f"run_dir={str(folder)!r} is in use by another process: {_holder_of(fd)} holds "
+        f"{path}; a second writer would mix two runs' results and checkpoints (wait "
+        "for it to end, or stop it, then resume=auto)"
+    )
 
 
 @contextlib.contextmanager
