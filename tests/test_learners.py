@@ -204,10 +204,13 @@ def test_oscar_trains_with_td3_for_k_seeds_and_resumes_exactly(tmp_path) -> None
     assert [r["return"] for r in rows] == pytest.approx(straight[1].returns)
 
 
-def test_a_run_config_from_before_the_loss_choice_still_resumes(tmp_path) -> None:
+def test_a_run_config_from_before_the_added_keys_still_resumes(tmp_path) -> None:
     cfg = compose(tiny("oscar", "mountaincar", tmp_path))
     saved = OmegaConf.to_container(run_config(cfg))
-    del saved["algo"]["loss"]  # what config.yaml held before algo/loss existed
+    del saved["algo"]["loss"]  # what config.yaml held before algo/loss, algo.model and
+    del saved["algo"]["model"]  # the env's task and factory targets existed
+    saved["env"].pop("task", None)
+    saved["env"].pop("make", None)
     OmegaConf.save(OmegaConf.create(saved), tmp_path / "config.yaml")
     check_same_run(tmp_path / "config.yaml", cfg)  # the default loss is how it trained
     with pytest.raises(ConfigError, match="algo.loss.name: 'sac' -> 'td3'"):

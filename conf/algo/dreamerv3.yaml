@@ -2,6 +2,7 @@
 # (torchrl_oscar/agents/dreamer.py; docs/dreamerv3.md). algo.dreamer holds DreamerV3Settings:
 # the reference's proprioceptive preset (size1m) with the paper's learning rate 4e-5.
 name: dreamerv3
+model: latent              # ensemble | center | none | latent: DreamerV3's latent world model (its own loop)
 model_in_state: false
 warmup_episodes: 1         # uniform random actions first (they fill the replay)
 eval_every: 5

@@ -5,6 +5,7 @@ defaults:
   - _self_
 
 name: oscar
+model: ensemble            # ensemble | center | none | latent: models sampled from the ball (Thompson sampling)
 model_in_state: true       # actor and critics read the extended state s ‖ vec(W)
 warmup_episodes: 1         # random-policy episodes before the first fit
 freeze_model_after: null   # episode after which SINDy and the ball stop learning (null: never; diagnosis)

@@ -4,6 +4,7 @@ defaults:
   - _self_
 
 name: sac
+model: none                # ensemble | center | none | latent: model-free
 model_in_state: false
 warmup_episodes: 1
 eval_every: 5

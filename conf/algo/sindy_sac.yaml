@@ -5,6 +5,7 @@ defaults:
   - _self_
 
 name: sindy_sac
+model: center              # ensemble | center | none | latent: the ball centre Ŵ only
 model_in_state: false
 warmup_episodes: 1         # random-policy episodes before the first fit
 freeze_model_after: null   # episode after which SINDy and the ball stop learning (null: never; diagnosis)

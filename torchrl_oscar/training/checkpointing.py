@@ -52,7 +52,7 @@ from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 from torchrl.data.replay_buffers.writers import RoundRobinWriter
 
-from torchrl_oscar.training.config import ConfigError, flatten_config
+from torchrl_oscar.training.config import MODEL_KINDS, ConfigError, flatten_config
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -83,6 +83,7 @@ _PUBLISHED = re.compile(r"checkpoint-(\d+)")  # what TorchRL's rotation names a 
 #: those runs trained: a run config without them resumes if the new config keeps that value
 #: (a callable computes the value from the saved config's flat keys).
 ADDED_KEYS: dict[str, Any] = {
+    "algo.model": lambda saved: MODEL_KINDS.get(saved.get("algo.name")),
     "algo.loss.name": "sac",
     "algo.loss.stacked": True,
     "env.task._target_": "torchrl_oscar.tasks.get_task",

@@ -54,10 +54,12 @@ def flatten_config(node: object, prefix: str = "") -> dict[str, object]:
 
 
 def model_kind(cfg: DictConfig) -> str:
-    """The model an algorithm learns with, derived from ``algo.name``: ``"ensemble"`` (OSCAR:
-    models sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre), ``"latent"``
-    (DreamerV3's world model) or ``"none"``."""
-    return MODEL_KINDS[cfg.algo.name]
+    """The model an algorithm learns with, ``algo.model``: ``"ensemble"`` (OSCAR: models
+    sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre), ``"latent"``
+    (DreamerV3's world model) or ``"none"``; a run config from before the key, by its
+    ``algo.name``."""
+    kind = OmegaConf.select(cfg, "algo.model")
+    return MODEL_KINDS[cfg.algo.name] if kind is None else str(kind)
 
 
 #: the losses ``algo/loss`` offers (conf/algo/loss/)
@@ -163,6 +165,11 @@ def validate(cfg: DictConfig) -> None:
     if cfg.algo.name not in ALGO_NAMES:
         _fail("algo.name", cfg.algo.name, f"allowed: {', '.join(ALGO_NAMES)}")
     _check_paper_settings(cfg)
+    kind = OmegaConf.select(cfg, "algo.model")
+    if kind is not None and kind not in MODEL_KINDS.values():
+        _fail("algo.model", kind, f"allowed: {', '.join(MODEL_KINDS.values())}")
+    if (kind == "latent") != (cfg.algo.name == "dreamerv3"):
+        _fail("algo.model", kind, "latent is DreamerV3's own world model: only with algo=dreamerv3")
     _check_device(cfg)
     kind = model_kind(cfg)
     if cfg.algo.model_in_state and kind == "none":
