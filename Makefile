@@ -34,7 +34,7 @@ test: venv
 # The unit tier: `make test` without the tests marked integration (they train, start processes
 # or build a wheel); the tiers are declared in pyproject.toml.
 test-fast: venv
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m "not slow and not integration"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=15 -m "not slow and not integration"
 
 test-slow: venv
 	$(PY) -m pytest -q -m slow

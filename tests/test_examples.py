@@ -1,9 +1,10 @@
 """The API examples and the README's code run as written, from a folder outside the repository.
 
-Each ``examples/*.py`` runs as a script in a fresh interpreter whose working directory is a
-temporary folder (an example must not depend on where it is started); the README's ``python``
-blocks run the same way, concatenated in order into one script (the components block continues
-the quickstart), so a README whose code drifts from the API fails here.
+Each example runs as a script in a fresh interpreter whose working directory is a temporary
+folder (an example must not depend on where it is started), and every ``examples/*.py`` is run
+by some test (here, or the test of its feature). The README's ``python`` blocks run the same
+way, concatenated in order into one script (the components block continues the quickstart), so
+a README whose code drifts from the API fails here.
 """
 
 from __future__ import annotations
@@ -22,12 +23,14 @@ EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 PYTHON_BLOCK = re.compile(r"^```python\n(.*?)^```", re.DOTALL | re.MULTILINE)
 
 
-def run_script(path: Path, cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess:
-    """``python path`` in ``cwd`` with one torch thread; fails the test on a non-zero exit."""
+def run_script(
+    path: Path, cwd: Path, *args: str, timeout: float = 900
+) -> subprocess.CompletedProcess:
+    """``python path *args`` in ``cwd`` with one torch thread; fails the test on a non-zero exit."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore::DeprecationWarning"}
     env.pop("PYTHONPATH", None)  # the installed package, not the test session's path
     proc = subprocess.run(
-        [sys.executable, str(path)],
+        [sys.executable, str(path), *args],
         cwd=cwd,
         env=env,
         capture_output=True,
@@ -43,6 +46,43 @@ def readme_python_blocks(text: str) -> list[str]:
     return PYTHON_BLOCK.findall(text)
 
 
+def printed_shapes(code: str) -> list[str]:
+    """The ``torch.Size([...])`` a block's ``print(...)  # ...`` lines say they print."""
+    return re.findall(r"^print\(.*#.*?(torch\.Size\(\[[\d, ]*\]\))", code, re.MULTILINE)
+
+
+def finite_numbers(line: str) -> dict[str, float]:
+    """The ``'key': value`` pairs of a printed dict."""
+    return {k: float(v) for k, v in re.findall(r"'([\w/]+)': ([-+\w.]+)", line)}
+
+
+def check_compose_modules(stdout: str) -> None:
+    """The demo's last line is the SAC update's losses: numbers, and finite."""
+    last = stdout.strip().splitlines()[-1]
+    assert last.startswith("one SAC update"), stdout
+    losses = finite_numbers(last)
+    assert {"loss/actor", "loss/qvalue"} <= losses.keys(), last
+    assert all(math.isfinite(v) for v in losses.values()), last
+
+
+def check_oscar_td3(stdout: str) -> None:
+    """TD3 made the updates asked for, with finite losses, and the policy played a real episode."""
+    updates = re.search(r"^(\d+) TD3 updates on imagined batches: (.*)$", stdout, re.MULTILINE)
+    assert updates and int(updates.group(1)) > 0, stdout
+    assert all(math.isfinite(v) for v in finite_numbers(updates.group(2)).values()), stdout
+    evaluation = re.search(r"real evaluation episode: return (\S+) in (\d+) steps", stdout)
+    assert evaluation and math.isfinite(float(evaluation.group(1))), stdout
+    assert 1 <= int(evaluation.group(2)) <= 999, stdout
+
+
+#: the examples this file runs: their arguments and what their output must show. An example
+#: that another test runs (``own_system``: tests/test_own_system.py) is not run twice.
+RUN_HERE = {
+    "compose_modules": ((), check_compose_modules),
+    "oscar_td3": (("100",), check_oscar_td3),  # 100 imagined steps, not the default 300
+}
+
+
 def test_readme_python_blocks_and_printed_shapes_are_found() -> None:
     blocks = readme_python_blocks("a\n```python\nx = 1\n```\n```bash\nls\n```\n```python\ny\n```\n")
     assert blocks == ["x = 1\n", "y\n"]
@@ -51,34 +91,23 @@ def test_readme_python_blocks_and_printed_shapes_are_found() -> None:
     assert printed_shapes(code) == ["torch.Size([4, 2])", "torch.Size([3])"]
 
 
-def test_there_are_api_examples() -> None:
-    assert ROOT / "examples" / "compose_modules.py" in EXAMPLES
-
-
-def check_compose_modules(stdout: str) -> None:
-    """The demo's last line is the SAC update's losses: numbers, and finite."""
-    last = stdout.strip().splitlines()[-1]
-    assert last.startswith("one SAC update"), stdout
-    losses = dict(re.findall(r"'([\w/]+)': ([-+\d.e]+|nan|inf)", last))
-    assert {"loss/actor", "loss/qvalue"} <= losses.keys(), last
-    assert all(math.isfinite(float(v)) for v in losses.values()), last
-
-
-#: what an example's output must show beyond a zero exit status and some output
-OUTPUT_CHECKS = {"compose_modules": check_compose_modules}
+def test_every_example_is_run_by_a_test() -> None:
+    others = "\n".join(
+        p.read_text(encoding="utf-8")
+        for p in (ROOT / "tests").glob("test_*.py")
+        if p.name != Path(__file__).name
+    )
+    assert EXAMPLES, "examples/ holds no example"
+    for path in EXAMPLES:
+        assert path.stem in RUN_HERE or f'"{path.name}"' in others, f"no test runs {path.name}"
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
-def test_example_runs_from_another_folder(path: Path, tmp_path: Path) -> None:
-    proc = run_script(path, cwd=tmp_path)
-    assert proc.stdout.strip(), f"{path.name} printed nothing"
-    OUTPUT_CHECKS.get(path.stem, lambda stdout: None)(proc.stdout)
-
-
-def printed_shapes(code: str) -> list[str]:
-    """The ``torch.Size([...])`` a block's ``print(...)  # ...`` lines say they print."""
-    return re.findall(r"^print\(.*#.*?(torch\.Size\(\[[\d, ]*\]\))", code, re.MULTILINE)
+@pytest.mark.parametrize("name", sorted(RUN_HERE))
+def test_example_runs_from_another_folder(name: str, tmp_path: Path) -> None:
+    args, check = RUN_HERE[name]
+    proc = run_script(ROOT / "examples" / f"{name}.py", tmp_path, *args)
+    check(proc.stdout)
 
 
 @pytest.mark.integration

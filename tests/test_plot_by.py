@@ -23,6 +23,8 @@ from torchrl_oscar.analysis import (
 from torchrl_oscar.plot import main as plot_main
 from torchrl_oscar.plot import plot_sweep
 
+pytestmark = pytest.mark.integration  # its module fixture trains runs (tiers: tests/conftest.py)
+
 REPS = 50
 ON_LIMITS = "algo.model_env.on_limits"
 TAU = "algo.sac.tau"

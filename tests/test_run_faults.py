@@ -29,6 +29,8 @@ from torchrl_oscar.training.checkpointing import (
 )
 from torchrl_oscar.training.run_lock import LOCK_FILE, RunFolderBusy
 
+pytestmark = pytest.mark.integration  # trains, kills and resumes runs (tiers: tests/conftest.py)
+
 #: every episode checkpointed, no logger's folder to compare
 FAST = ["checkpoint_every=1", "logger=none"]
 
