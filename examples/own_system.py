@@ -118,7 +118,8 @@ def main(run_dir: Path) -> None:
     metadata, rows = read_run(run_dir)
     for row in rows:
         print(f"{metadata.env} episode {int(row['episode'])}: return {row['return']:.1f}")
-    print("last SINDy fit:", *(run_dir / "equations.txt").read_text().splitlines()[-2:], sep="\n")
+    fits = [line for line in (run_dir / "equations.txt").read_text().splitlines() if line]
+    print("last SINDy fit:", *fits[-2:], sep="\n")
 
 
 if __name__ == "__main__":

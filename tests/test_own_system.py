@@ -131,4 +131,5 @@ def test_the_example_trains_oscar_on_a_system_outside_the_package_from_any_folde
     rows = (run_dir / "results.csv").read_text().strip().splitlines()[1:]
     assert len(rows) == 4 and "vanderpol episode 4: return" in proc.stdout
     # SINDy found the oscillator's cubic term in v' (the sparse truth: -0.05 x² v)
-    assert "x^2 v" in (run_dir / "equations.txt").read_text().splitlines()[-1]
+    last_fit = [line for line in (run_dir / "equations.txt").read_text().splitlines() if line]
+    assert last_fit[-1].startswith("v' = ") and "x^2 v" in last_fit[-1]

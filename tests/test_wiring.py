@@ -372,7 +372,7 @@ def test_a_solved_run_that_holds_the_bar_stops_and_records_it_others_go_on(
     }
     for name, (solved, bar) in cases.items():
         task = dataclasses.replace(get_task("mountaincar"), solved_return=solved)
-        monkeypatch.setattr(dyna, "get_task", lambda _name, task=task: task)
+        monkeypatch.setattr(dyna, "make_task", lambda _cfg, task=task: task)
         run_dir = tmp_path / name
         extra = ("episodes=4", no_eval, "stop_when_held=2", f"held_return={bar}")
         summary = run(compose(_overrides("sac", "mountaincar", run_dir, *extra)))
