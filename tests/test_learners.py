@@ -123,7 +123,10 @@ def test_td3_trains_its_actor_and_targets_every_second_update_and_explores() -> 
         learner.update(batch.clone())
         after = snapshot()
         changed.append(
-            [any(not torch.equal(a, b) for a, b in zip(x, y)) for x, y in zip(before, after)]
+            [
+                any(not torch.equal(a, b) for a, b in zip(x, y, strict=True))
+                for x, y in zip(before, after, strict=True)
+            ]
         )
     # [actor, critics, targets] per update: the actor at updates 1 and 3, the targets after 2 and 4
     assert changed == [
@@ -164,7 +167,7 @@ def test_per_seed_learners_update_only_the_active_seeds_and_act_per_seed() -> No
 
 
 def test_reading_keys_feeds_the_module_another_entry() -> None:
-    env, obs, act = _specs()
+    _, obs, act = _specs()
     actor = make_deterministic_actor(obs, act, in_keys=["observation"], num_cells=[8])
     acting = ReadingKeys(actor, {"observation": "other"})
     td = TensorDict({"other": torch.randn(4, 2)}, batch_size=[4])
@@ -221,7 +224,7 @@ def test_a_run_config_from_before_the_added_keys_still_resumes(tmp_path) -> None
 
 
 def test_the_stacked_sac_learner_meets_the_protocol() -> None:
-    env, obs, act = _specs()
+    _, obs, act = _specs()
     learner = SACLearner(
         [make_actor(obs, act, in_keys=["observation"], num_cells=[8])],
         [make_critic(obs, act, in_keys=["observation"], num_cells=[8])],

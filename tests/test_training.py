@@ -24,6 +24,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.envs.transforms import RewardScaling
 from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
+from torchrl_oscar.envs.imagination import NEAR_GOAL, Imagination, RealRows, imagined_step_means
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
 from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training import ConfigError, compose, run
@@ -33,7 +34,6 @@ from torchrl_oscar.training.checkpointing import (
     latest_checkpoint,
 )
 from torchrl_oscar.training.config import validate
-from torchrl_oscar.envs.imagination import NEAR_GOAL, Imagination, RealRows, imagined_step_means
 from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make_seed_group
 
 pytestmark = pytest.mark.integration  # trains runs (tiers: tests/conftest.py)

@@ -1,5 +1,5 @@
-"""TensorDict modules of OSCAR: SINDy dynamics (pysindy or Gram fitter), ball, sampler, and the model
-learner that feeds them (Algorithm 2's model step)."""
+"""TensorDict modules of OSCAR: SINDy dynamics (pysindy or Gram fitter), ball, sampler, and
+the model learner that feeds them (Algorithm 2's model step)."""
 
 from torchrl_oscar.modules.ball import ConfidenceBall, confidence_radius
 from torchrl_oscar.modules.gram import GramStatistics

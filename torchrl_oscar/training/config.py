@@ -20,6 +20,8 @@ from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.envs.model_env import ON_LIMITS
 from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
 from torchrl_oscar.modules.sampler import NULL_SPACES
+from torchrl_oscar.training.errors import ConfigError
+from torchrl_oscar.training.systems import check_target, episode_steps, make_task
 
 __all__ = [
     "ALGO_NAMES",
@@ -120,10 +122,6 @@ def seed_configs(cfg: DictConfig) -> list[DictConfig]:
                 one.resume = one.run_dir
         out.append(one)
     return out
-
-
-class ConfigError(ValueError):
-    """A config value that cannot run: the message names the key, the value and the rule."""
 
 
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
@@ -360,9 +358,6 @@ def _check_env(cfg: DictConfig) -> None:
     """``env``: the task (``env.task``, or the paper's ``env.name``) builds and is named
     ``env.name``; ``env.make``'s ``_target_`` imports and is partial (the env is not built
     here); the episode length is known (``env.max_steps`` or the task's)."""
-    # factories imports this module: imported here, when validating
-    from torchrl_oscar.training.factories import check_target, episode_steps, make_task
-
     task = make_task(cfg)
     make = OmegaConf.select(cfg, "env.make")
     if make is not None:

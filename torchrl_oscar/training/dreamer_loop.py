@@ -41,7 +41,6 @@ from torchrl_oscar.tasks import Task
 from torchrl_oscar.training.checkpointing import RunCheckpoint, run_config
 from torchrl_oscar.training.config import seed_configs, validate
 from torchrl_oscar.training.evaluation import evaluate_policy
-from torchrl_oscar.training.factories import make_real_envs, make_task
 from torchrl_oscar.training.loggers import logger_state, make_logger
 from torchrl_oscar.training.run_lock import hold_run_folders
 from torchrl_oscar.training.run_record import (
@@ -51,6 +50,7 @@ from torchrl_oscar.training.run_record import (
     run_metadata,
     stop_reason,
 )
+from torchrl_oscar.training.systems import make_real_envs, make_task
 
 __all__ = ["run_dreamer"]
 

@@ -42,9 +42,10 @@ from torchrl_oscar.training.diagnostics import (
     real_episode_metrics,
 )
 from torchrl_oscar.training.evaluation import evaluate_policy
-from torchrl_oscar.training.factories import SeedGroup, make_seed_group, make_task
+from torchrl_oscar.training.factories import SeedGroup, make_seed_group
 from torchrl_oscar.training.run_lock import hold_run_folders
 from torchrl_oscar.training.run_record import RunSummary, SeedRecord, resume_state
+from torchrl_oscar.training.systems import make_task
 
 __all__ = ["RunSummary", "run"]
 
