@@ -11,7 +11,8 @@ all run the whole block shows ``—``. Unlike a final return, a block mean shows
 came earlier or was lost later.
 
 Run: ``python scripts/block_returns.py docs/runs/paper_acrobot/fig1b --blocks 1-20 21-40
---reference "OSCAR (λ = 1)"``.
+--reference "OSCAR (λ = 1)"``; ``--by algo.sac.tau`` (repeatable) also groups by a config key,
+as ``oscar-plot --by`` does.
 """
 
 from __future__ import annotations
@@ -21,7 +22,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from torchrl_oscar.analysis import RunResults, group_runs, load_runs, probability_of_improvement
+from torchrl_oscar.analysis import (
+    RunResults,
+    group_runs,
+    label_by,
+    load_runs,
+    probability_of_improvement,
+)
 from torchrl_oscar.tasks import get_task
 
 
@@ -108,8 +115,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--reference", help='the group the others are compared to, e.g. "OSCAR (λ = 1)"'
     )
+    parser.add_argument(
+        "--by",
+        action="append",
+        default=[],
+        metavar="KEY",
+        help="also group by this key of each run's config.yaml (repeatable), e.g. algo.sac.tau",
+    )
     args = parser.parse_args(argv)
-    print(table(load_runs(args.roots), args.blocks, args.reference))
+    runs, notes = label_by(load_runs(args.roots), args.by)
+    print(table(runs, args.blocks, args.reference))
+    for note in notes:
+        print(f"note: {note}")
 
 
 if __name__ == "__main__":

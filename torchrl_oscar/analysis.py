@@ -71,6 +71,7 @@ from torchrl_oscar.results import METADATA_FILE, RESULTS_FILE, RunMetadata, read
 from torchrl_oscar.seeding import numpy_global_seed
 
 __all__ = [
+    "label_by",
     "ALGO_LABELS",
     "BOOTSTRAP_REPS",
     "BOOTSTRAP_SEED",
@@ -450,6 +451,35 @@ def _value_rank(value: str) -> tuple:
         return (0, float(value), "")
     except ValueError:
         return (1, 0.0, value)
+
+
+def label_by(
+    runs: list[RunResults], by: Sequence[str]
+) -> tuple[list[RunResults], tuple[str, ...]]:
+    """The runs with their ``by`` values set (:func:`config_values`; ``oscar-plot --by``,
+    ``scripts/block_returns.py --by``), and a note per key read under its older name.
+
+    Raises:
+        ValueError: a key given twice, or see :func:`config_values`.
+    """
+    if not by:
+        return runs, ()
+    twice = sorted({k for k in by if list(by).count(k) > 1})
+    if twice:
+        raise ValueError(f"--by {', '.join(twice)} given more than once")
+    labelled, renamed = [], defaultdict(int)
+    for run in runs:
+        values = config_values(run.path, by)
+        for value in values:
+            if value.read_from != value.key:
+                renamed[(value.key, value.read_from)] += 1
+        labelled.append(replace(run, by=tuple((v.key, v.value) for v in values)))
+    notes = tuple(
+        f"{key} read from the older key {old} in {n} run{'s' if n > 1 else ''} "
+        f"(renamed; torchrl_oscar.analysis.RENAMED_KEYS)"
+        for (key, old), n in renamed.items()
+    )
+    return labelled, notes
 
 
 def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from torchrl_oscar.analysis import (
+    label_by,
     ALGO_LABELS,
     BOOTSTRAP_REPS,
     BOOTSTRAP_SEED,
@@ -125,7 +126,7 @@ def plot_sweep(
     stopped after holding the goal (``stop_when_held``) is carried forward to its group's
     length (or ``episodes``) at its held level, dashed in the plots and counted in the table
     (:func:`~torchrl_oscar.analysis.carry_forward_held`). ``by``: config keys (dotted, read
-    from each run's ``config.yaml``) to group by as well (:func:`_label_by`).
+    from each run's ``config.yaml``) to group by as well (:func:`~torchrl_oscar.analysis.label_by`).
 
     Raises:
         FileNotFoundError: see :func:`~torchrl_oscar.analysis.load_runs`; a run without a
@@ -134,7 +135,7 @@ def plot_sweep(
             different solving bars, or a ``by`` key missing from a run's config.
     """
     runs = load_runs(roots)
-    runs, notes = _label_by(runs, by)
+    runs, notes = label_by(runs, by)
     if episodes is not None:
         runs = [run.first(episodes) for run in runs]
     groups = {
@@ -171,35 +172,6 @@ def plot_sweep(
         contrast_table=contrast_table(contrasts(groups, reps=reps, seed=seed)),
         notes=notes,
     )
-
-
-def _label_by(
-    runs: list[RunResults], by: Sequence[str]
-) -> tuple[list[RunResults], tuple[str, ...]]:
-    """The runs with their ``by`` values set (:func:`~torchrl_oscar.analysis.config_values`),
-    and a note per key read under its older name.
-
-    Raises:
-        ValueError: a key given twice, or see :func:`~torchrl_oscar.analysis.config_values`.
-    """
-    if not by:
-        return runs, ()
-    twice = sorted({k for k in by if list(by).count(k) > 1})
-    if twice:
-        raise ValueError(f"--by {', '.join(twice)} given more than once")
-    labelled, renamed = [], defaultdict(int)
-    for run in runs:
-        values = config_values(run.path, by)
-        for value in values:
-            if value.read_from != value.key:
-                renamed[(value.key, value.read_from)] += 1
-        labelled.append(replace(run, by=tuple((v.key, v.value) for v in values)))
-    notes = tuple(
-        f"{key} read from the older key {old} in {n} run{'s' if n > 1 else ''} "
-        f"(renamed; torchrl_oscar.analysis.RENAMED_KEYS)"
-        for (key, old), n in renamed.items()
-    )
-    return labelled, notes
 
 
 def main(argv: Sequence[str] | None = None) -> None:
