@@ -71,7 +71,6 @@ from torchrl_oscar.results import METADATA_FILE, RESULTS_FILE, RunMetadata, read
 from torchrl_oscar.seeding import numpy_global_seed
 
 __all__ = [
-    "label_by",
     "ALGO_LABELS",
     "BOOTSTRAP_REPS",
     "BOOTSTRAP_SEED",
@@ -101,6 +100,7 @@ __all__ = [
     "iqm",
     "iqm_curve",
     "iqm_interval",
+    "label_by",
     "learning_curve",
     "load_runs",
     "probability_of_improvement",
@@ -453,9 +453,7 @@ def _value_rank(value: str) -> tuple:
         return (1, 0.0, value)
 
 
-def label_by(
-    runs: list[RunResults], by: Sequence[str]
-) -> tuple[list[RunResults], tuple[str, ...]]:
+def label_by(runs: list[RunResults], by: Sequence[str]) -> tuple[list[RunResults], tuple[str, ...]]:
     """The runs with their ``by`` values set (:func:`config_values`; ``oscar-plot --by``,
     ``scripts/block_returns.py --by``), and a note per key read under its older name.
 

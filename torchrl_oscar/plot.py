@@ -33,11 +33,10 @@ from __future__ import annotations
 import argparse
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from torchrl_oscar.analysis import (
-    label_by,
     ALGO_LABELS,
     BOOTSTRAP_REPS,
     BOOTSTRAP_SEED,
@@ -47,12 +46,12 @@ from torchrl_oscar.analysis import (
     RunResults,
     carry_forward_held,
     commit_counts,
-    config_values,
     contrast_table,
     contrasts,
     group_runs,
     improvement_table,
     improvements,
+    label_by,
     load_runs,
     solved_returns,
     summary_table,
