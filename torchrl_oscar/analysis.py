@@ -1099,30 +1099,20 @@ def contrasts(
 def improvement_table(comparisons: Sequence[Improvement]) -> str:
     """A Markdown table, one line per comparison: ``P(OSCAR > baseline)`` [95 % CI] for each
     score (:data:`SCORES`); empty text if there is nothing to compare."""
-    if not comparisons:
-        return ""
-    header = ["env", "comparison", "seeds", "episodes (both groups cut to)"]
-    header += [f"P(OSCAR > baseline), {name} [95% CI]" for _, name in SCORES.values()]
-    rows = [
-        [
-            ENV_LABELS.get(c.oscar.env, c.oscar.env),
-            f"{c.oscar.label} > {c.baseline.label}",
-            f"{c.seeds[0]} vs {c.seeds[1]}",
-            str(c.episodes),
-            *(getattr(c, score).format(2) for score in SCORES),
-        ]
-        for c in comparisons
-    ]
-    return _markdown(header, rows)
+    return _comparison_table(comparisons, "comparison", "P(OSCAR > baseline)")
 
 
 def contrast_table(comparisons: Sequence[Improvement]) -> str:
     """A Markdown table of :func:`contrasts`, one line per pair: ``P(X > Y)`` [95 % CI] for each
     score (:data:`SCORES`); empty text if there is nothing to compare."""
+    return _comparison_table(comparisons, "comparison X > Y", "P(X > Y)")
+
+
+def _comparison_table(comparisons: Sequence[Improvement], what: str, probability: str) -> str:
     if not comparisons:
         return ""
-    header = ["env", "comparison X > Y", "seeds", "episodes (both groups cut to)"]
-    header += [f"P(X > Y), {name} [95% CI]" for _, name in SCORES.values()]
+    header = ["env", what, "seeds", "episodes (both groups cut to)"]
+    header += [f"{probability}, {name} [95% CI]" for _, name in SCORES.values()]
     rows = [
         [
             ENV_LABELS.get(c.oscar.env, c.oscar.env),
