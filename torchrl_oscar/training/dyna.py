@@ -13,9 +13,9 @@ Per real episode, for K >= 1 seeds of one config side by side (``seed=[0,1,2]``)
 4. the model learner refits on all real data (line 32);
 5. evaluate, then record: results row, logs, checkpoint (:class:`SeedRecord`).
 
-Which variant runs is data: ``algo.model_in_state`` (OSCAR's ``s ‖ W``), the sampler's mode and
-scale (sampled models or the centre), ``algo.imagined_buffer_size`` (consume the imagined batch
-or replay it), ``algo.updates_per_real_step`` (model-free updates), ``algo.loss`` (the learner).
+Which variant runs is data: ``algo.model`` (ensemble: sampled models; center: Ŵ; none), ``algo.
+model_in_state`` (the networks on ``s ‖ W``), ``algo.imagined_buffer_size`` (consume imagined
+batches or replay them), ``algo.updates_per_real_step`` (model-free), ``algo.loss`` (the learner).
 """
 
 from __future__ import annotations
