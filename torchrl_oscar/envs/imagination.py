@@ -92,9 +92,22 @@ class Imagination:
         real: real rows to mix into every batch (:class:`RealRows`), or ``None``.
 
     Examples:
-        >>> for batch, active in imagination.batches([n_0, n_1]):  # doctest: +SKIP
-        ...     learner.update(batch, active=active)
-        >>> imagination.metrics[0]["imagined/mean_reward"]  # doctest: +SKIP
+        >>> import torch
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> from torchrl_oscar import ConfidenceBall, ModelSampler, OscarModelEnv, get_task
+        >>> from torchrl_oscar.envs import TensorStartStates
+        >>> ball = ConfidenceBall(n_features=28, n_states=2)
+        >>> ball.update(torch.randn(100, 28), torch.randn(100, 2) * 0.01)
+        >>> env = OscarModelEnv(get_task("mountaincar"), ModelSampler(ball, scale=0.1, seed=0),
+        ...                     TensorStartStates(torch.tensor([[-0.5, 0.0]])), batch_size=4)
+        >>> imagination = Imagination(env, RandomPolicy(env.action_spec))
+        >>> [tuple(batch["next", "W"].shape) for batch, _ in imagination.batches([3])]
+        [(4, 2, 28), (4, 2, 28), (4, 2, 28)]
+        >>> imagination.metrics[0]["imagined/steps"]
+        3.0
+
+        In a loop, each batch goes to a learner: ``for batch, active in
+        imagination.batches(n_steps): learner.update(batch, active=active)``.
     """
 
     def __init__(

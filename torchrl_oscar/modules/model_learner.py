@@ -49,6 +49,22 @@ class SINDyBallLearner:
 
     A loop calls, per real episode: :meth:`observe` (then imagination, if
     :attr:`is_fitted`), :meth:`refit`, and reads :meth:`metrics`.
+
+    Examples:
+        >>> from torchrl_oscar import ConfidenceBall, SINDyDynamics, get_task, make_env
+        >>> task, env = get_task("mountaincar"), make_env("mountaincar", seed=0)
+        >>> model = SINDyBallLearner(task.library, SINDyDynamics(task.library, n_states=2),
+        ...                          ConfidenceBall(n_features=28, n_states=2))
+        >>> warmup = env.rollout(200)
+        >>> model.observe(0, warmup, warmup)  # the first fit; the ball gets its predictions
+        {}
+        >>> model.is_fitted, int(model.ball.count)
+        (True, 200)
+        >>> episode = env.rollout(100)  # held out: measured, then fed to the ball
+        >>> sorted(model.observe(1, episode, torch.cat([warmup, episode])))[0]
+        'model/one_step_error_ratio'
+        >>> int(model.ball.count), model.refit(1, torch.cat([warmup, episode]))
+        (300, True)
     """
 
     def __init__(
