@@ -67,6 +67,7 @@ from typing import Any
 
 import numpy as np
 
+from torchrl_oscar.config_files import flatten_config
 from torchrl_oscar.results import METADATA_FILE, RESULTS_FILE, RunMetadata, read_run
 from torchrl_oscar.seeding import numpy_global_seed
 
@@ -424,21 +425,11 @@ def config_values(run_dir: Path | str, keys: Sequence[str]) -> list[ConfigValue]
     return result
 
 
-def _flat(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for name, value in config.items():
-        if isinstance(value, dict):
-            flat.update(_flat(value, f"{prefix}{name}."))
-        else:
-            flat[f"{prefix}{name}"] = value
-    return flat
-
-
 def _differing_keys(run_dirs: Sequence[Path]) -> list[str]:
     """The config keys (``run_dir`` aside) whose values differ between the runs' config.yaml;
     ``[]`` if a run has none."""
     try:
-        configs = [_flat(_read_config(d)) for d in run_dirs]
+        configs = [flatten_config(_read_config(d)) for d in run_dirs]
     except (FileNotFoundError, ValueError):
         return []
     keys = sorted(set().union(*configs) - {"run_dir"})

@@ -52,7 +52,8 @@ from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 from torchrl.data.replay_buffers.writers import RoundRobinWriter
 
-from torchrl_oscar.training.config import MODEL_KINDS, ConfigError, flatten_config
+from torchrl_oscar.config_files import flatten_config
+from torchrl_oscar.training.config import MODEL_KINDS, ConfigError
 
 __all__ = [
     "CHECKPOINT_DIR",

@@ -40,21 +40,6 @@ ALGO_NAMES = ("oscar", "sindy_sac", "sac", "dreamerv3")
 MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none", "dreamerv3": "latent"}
 
 
-def flatten_config(node: object, prefix: str = "") -> dict[str, object]:
-    """A config container as ``{"dotted.key": leaf}`` (lists stay leaves).
-
-    Examples:
-        >>> flatten_config({"algo": {"ball": {"scale": 0.1}, "name": "oscar"}})
-        {'algo.ball.scale': 0.1, 'algo.name': 'oscar'}
-    """
-    if isinstance(node, dict):
-        out: dict[str, object] = {}
-        for key, value in node.items():
-            out.update(flatten_config(value, f"{prefix}{key}."))
-        return out
-    return {prefix[:-1]: node}
-
-
 def model_kind(cfg: DictConfig) -> str:
     """The model an algorithm learns with, ``algo.model``: ``"ensemble"`` (OSCAR: models
     sampled from the ball), ``"center"`` (SINDy-SAC: the ball centre), ``"latent"``

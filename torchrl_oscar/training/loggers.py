@@ -23,8 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import Logger
 from torchrl.record.loggers.tensorboard import TensorboardLogger
 
+from torchrl_oscar.config_files import flatten_config
 from torchrl_oscar.results import write_text_atomically
-from torchrl_oscar.training.config import flatten_config
 
 __all__ = ["ResumableTensorboardLogger", "is_wandb", "logger_state", "make_logger"]
 
