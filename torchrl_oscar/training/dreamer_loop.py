@@ -20,7 +20,7 @@ Per real episode:
 
 from __future__ import annotations
 
-import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -36,20 +36,12 @@ from torchrl_oscar.agents.dreamer import (
     DreamerV3Settings,
     make_dreamer_v3,
 )
-from torchrl_oscar.results import ResultsWriter
 from torchrl_oscar.tasks import Task
-from torchrl_oscar.training.checkpointing import RunCheckpoint, run_config
+from torchrl_oscar.training.checkpointing import RunCheckpoint
 from torchrl_oscar.training.config import seed_configs, validate
 from torchrl_oscar.training.evaluation import evaluate_policy
-from torchrl_oscar.training.loggers import logger_state, make_logger
 from torchrl_oscar.training.run_lock import hold_run_folders
-from torchrl_oscar.training.run_record import (
-    RunSummary,
-    close_logger,
-    resume_state,
-    run_metadata,
-    stop_reason,
-)
+from torchrl_oscar.training.run_record import RunSummary, SeedRecord, resume_state
 from torchrl_oscar.training.systems import make_real_envs, make_task
 
 __all__ = ["run_dreamer"]
@@ -93,41 +85,17 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
     replay = agent.replay_buffer(algo.real_buffer_size, algo.batch_size, algo.batch_length)
     schedule = DreamerV3UpdateRatio(algo.train_ratio / (algo.batch_size * algo.batch_length))
     schedule.reset(0)  # updates are owed for every real step, the warm-up's included
-    state = {
-        "episode": 0,
-        "env_steps": 0,
-        "updates": 0,
-        "wall_s": 0.0,
-        "logger": {},
-        "finished": False,
-    }
-    checkpoint = RunCheckpoint.of_parts(
-        run_dir,
-        {"agent": agent, "update_ratio": schedule},
-        state,
+    checkpoint = partial(
+        RunCheckpoint.of_parts,
+        parts={"agent": agent, "update_ratio": schedule},
         buffers={"replay": replay},
         envs=(env, eval_env),
         every=cfg.checkpoint_every,
     )
-    resumed_after = None
+    record = SeedRecord(cfg, task, checkpoint, resume, summary, counters={"updates": 0})
     if resume:
-        checkpoint.restore()
-        resumed_after = state["episode"]
-    run_dir.mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(run_config(cfg), run_dir / ("config_resumed.yaml" if resume else "config.yaml"))
-    results = ResultsWriter(
-        run_dir,
-        run_metadata(cfg, task, run_dir, resumed_after=resumed_after),
-        resume_after=resumed_after,
-    )
-    logger = make_logger(
-        cfg, run_dir, resume_step=state["env_steps"] if resume else None, saved=state["logger"]
-    )
-    if logger is not None and not resume:
-        logger.log_hparams(run_config(cfg))
-    if resume:
-        checkpoint.restore_rng()
-    started = time.perf_counter() - state["wall_s"]
+        record.checkpoint.restore_rng()
+    state = record.state
     bar = tqdm(
         range(state["episode"], cfg.episodes),
         initial=state["episode"],
@@ -169,41 +137,18 @@ def _run_seed(cfg: DictConfig, task: Task, stop: StopOnSignal) -> RunSummary:
             if algo.eval_episodes and (episode + 1) % algo.eval_every == 0:
                 eval_return = evaluate_policy(eval_env, agent.policy, cfg, episode)
                 metrics["eval/return"] = eval_return
-            state["episode"] = episode + 1
-            state["wall_s"] = time.perf_counter() - started
-            results.write(
-                {
-                    "episode": episode + 1,
-                    "env_steps": state["env_steps"],
-                    "return": episode_return,
-                    "length": data.shape[0],
-                    "wall_s": round(state["wall_s"], 3),
-                    "eval_return": "" if eval_return is None else eval_return,
-                }
-            )
-            if logger is not None:
-                logger.log_metrics(metrics, step=state["env_steps"])
-            summary.returns.append(episode_return)
-            summary.last_metrics = metrics
-            reason = stop_reason(cfg, results, eval_return)
-            summary.stop_reason = reason
-            solved = reason is not None
+            record.finish_episode(data.shape[0], metrics, eval_return)
             stopping = stop.requested
-            state["logger"] = logger_state(logger)
-            state["finished"] = solved
-            state["stop_reason"] = reason
-            last = solved or stopping or state["episode"] == cfg.episodes
-            checkpoint.save(state["episode"], force=last)
+            record.checkpoint.save(state["episode"], force=record.finished or stopping)
             bar.set_postfix(ret=f"{episode_return:.1f}", updates=state["updates"])
             if stopping:
                 summary.stopped_by = stop.signal_name
                 break
-            if solved:
+            if state["finished"]:  # stopped early (stop_at_return, stop_when_held)
                 break
     finally:
         bar.close()
-        results.close()
-        close_logger(logger)
+        record.close()
         env.close()
         eval_env.close()
     return summary

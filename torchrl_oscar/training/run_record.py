@@ -161,10 +161,19 @@ class SeedRecord:
             ``run_state=`` (the counters it saves with the components).
         resume: :func:`resume_state`'s answer (``"resume"`` or ``None``).
         summary: the :class:`RunSummary` to fill.
+        counters: further counters the loop keeps in :attr:`state` (and so in the checkpoint),
+            with their starting values (the DreamerV3 loop: its ``updates``).
     """
 
     def __init__(
-        self, cfg: DictConfig, task: Task, checkpoint, resume: str | None, summary: RunSummary
+        self,
+        cfg: DictConfig,
+        task: Task,
+        checkpoint,
+        resume: str | None,
+        summary: RunSummary,
+        *,
+        counters: dict[str, Any] | None = None,
     ) -> None:
         self.cfg, self.summary = cfg, summary
         self.run_dir = run_dir = Path(str(cfg.run_dir))
@@ -174,6 +183,7 @@ class SeedRecord:
             "wall_s": 0.0,
             "logger": {},
             "finished": False,
+            **(counters or {}),
         }
         self.checkpoint: RunCheckpoint = checkpoint(run_dir=run_dir, run_state=self.state)
         resumed_after = None
