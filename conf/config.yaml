@@ -1,13 +1,18 @@
 # torchrl_oscar training: `oscar-train env=swingup algo=sac seed=3 episodes=20`
-# Groups: env (the task), algo (oscar | sindy_sac | sac), logger (csv | wandb | tensorboard | none).
+# Groups: env (the task), algo (oscar | sindy_sac | sac | dreamerv3), logger (csv | wandb |
+# tensorboard | none), comparison (paper | like_for_like).
 # The paper's per-task x algorithm hyperparameters live in conf/paper/<env>_<algo>.yaml and are
-# selected from the two choices above; every value stays overridable from the command line.
+# selected from the env and algo choices (optional: a system of your own needs no preset);
+# comparison=like_for_like then gives every algorithm the task's OSCAR networks and SAC settings.
+# Every value stays overridable from the command line.
 defaults:
   - _self_
   - env: mountaincar
   - algo: oscar
   - logger: csv
-  - paper: ${env}_${algo}
+  - optional paper: ${env}_${algo}
+  - comparison: paper
+  - optional comparison/task@_global_: ${comparison}_${env}   # a comparison's per-task part
 
 seed: 0                    # an int; or a list, seed=[0,1,2,3,4]: K seeds in one process (run_dir/seed<k>/)
 episodes: 100              # real episodes (the paper's budget is set per task in conf/paper)

@@ -76,6 +76,7 @@ __all__ = [
     "BOOTSTRAP_REPS",
     "BOOTSTRAP_SEED",
     "CONFIG_FILE",
+    "ADDED_KEYS",
     "CURVE_REPS",
     "ENV_LABELS",
     "RENAMED_KEYS",
@@ -137,6 +138,9 @@ RENAMED_KEYS: dict[str, tuple[str, dict[Any, Any]]] = {
         {True: "terminate", False: "truncate"},
     ),
 }
+#: config keys added since runs were made: ``key -> the value every run made before had``
+#: (``oscar-plot --by comparison`` groups the runs made before it as ``paper``)
+ADDED_KEYS: dict[str, Any] = {"comparison": "paper"}
 
 
 @dataclass(frozen=True)
@@ -150,6 +154,7 @@ class GroupKey:
     noise_scale: float = 0.0
     train_ratio: float | None = None
     precision: str = "fp32"
+    comparison: str = "paper"
     #: ``(key, value)`` per ``--by`` key, as :func:`config_values` read them from config.yaml
     by: tuple[tuple[str, str], ...] = ()
 
@@ -171,8 +176,8 @@ class GroupKey:
     @property
     def label(self) -> str:
         """Legend label, e.g. ``"OSCAR (λ = 0.1)"``, ``"SAC, laplace noise 0.5"``,
-        ``"DreamerV3 (train ratio 32)"``, ``"OSCAR (λ = 1), bf16"``, and each ``--by`` key
-        last: ``"OSCAR (λ = 1), algo.model_env.on_limits=truncate"``."""
+        ``"DreamerV3 (train ratio 32)"``, ``"OSCAR (λ = 1), bf16"``, ``"SAC, like-for-like"``,
+        and each ``--by`` key last: ``"OSCAR (λ = 1), algo.model_env.on_limits=truncate"``."""
         name = ALGO_LABELS.get(self.algo, self.algo)
         if self.ball_scale is not None:
             name = f"{name} (λ = {self.ball_scale:g})"
@@ -180,6 +185,8 @@ class GroupKey:
             name = f"{name} (train ratio {self.train_ratio:g})"
         if self.precision != "fp32":
             name = f"{name}, {self.precision}"
+        if self.comparison != "paper" and not any(key == "comparison" for key, _ in self.by):
+            name = f"{name}, {self.comparison.replace('_', '-')}"
         if self.noise:
             name = f"{name}, {self.noise}"
         return ", ".join([name] + [f"{key}={value}" for key, value in self.by])
@@ -217,6 +224,7 @@ class RunResults:
             float(m.noise_scale),
             None if m.train_ratio is None else float(m.train_ratio),
             m.precision,
+            m.comparison,
             self.by,
         )
 
@@ -371,8 +379,9 @@ class ConfigValue:
     Attributes:
         key: the dotted key asked for (``algo.model_env.on_limits``).
         value: its value as labels show it (``"truncate"``, ``"0.05"``, ``"true"``).
-        read_from: the key it was read under: ``key``, or its older name
-            (:data:`RENAMED_KEYS`) in a run made before the rename.
+        read_from: the key it was read under: ``key``, its older name (:data:`RENAMED_KEYS`)
+            in a run made before the rename, or ``""`` for a key the run predates
+            (:data:`ADDED_KEYS`: the value every such run had).
     """
 
     key: str
@@ -410,6 +419,8 @@ def config_values(run_dir: Path | str, keys: Sequence[str]) -> list[ConfigValue]
             old_found, old_value, _ = _lookup(config, old_key)
             if old_found and old_value in old_values:
                 found, value, read_from = True, old_values[old_value], old_key
+        if not found and key in ADDED_KEYS:
+            found, value, read_from = True, ADDED_KEYS[key], ""
         if not found:
             where = f"its section {section!r}" if section else "its top level"
             has = ", ".join(sorted(value)) if isinstance(value, dict) else "no keys"
@@ -466,6 +477,9 @@ def label_by(runs: list[RunResults], by: Sequence[str]) -> tuple[list[RunResults
     notes = tuple(
         f"{key} read from the older key {old} in {n} run{'s' if n > 1 else ''} "
         f"(renamed; torchrl_oscar.analysis.RENAMED_KEYS)"
+        if old
+        else f"{key} absent from {n} run{'s' if n > 1 else ''} made before it existed: read as "
+        f"{ADDED_KEYS[key]!r} (torchrl_oscar.analysis.ADDED_KEYS)"
         for (key, old), n in renamed.items()
     )
     return labelled, notes

@@ -76,6 +76,9 @@ class RunMetadata:
         precision: what the agent's networks compute in (``precision``: ``"fp32"``, or
             ``"bf16"``); a bf16 run is not a seed of the fp32 experiment. ``"fp32"`` for runs
             written before it was recorded.
+        comparison: which settings the run compares under (``comparison``): ``"paper"`` (each
+            algorithm its own preset) or ``"like_for_like"`` (every algorithm the task's OSCAR
+            networks and SAC settings). ``"paper"`` for runs written before it was recorded.
         held_goal: set when the run stopped early because it had solved the task
             (``solved_return``) and its last ``episodes`` training returns all reached ``bar``
             (``stop_when_held``): ``{"after_episode", "episodes", "bar", "budget"}``,
@@ -96,6 +99,7 @@ class RunMetadata:
     noise_scale: float = 0.0
     train_ratio: float | None = None
     precision: str = "fp32"
+    comparison: str = "paper"
     held_goal: dict[str, Any] | None = None
 
     @property

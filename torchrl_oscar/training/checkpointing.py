@@ -87,6 +87,7 @@ ADDED_KEYS: dict[str, Any] = {
     "algo.model": lambda saved: MODEL_KINDS.get(saved.get("algo.name")),
     "algo.loss.name": "sac",
     "algo.loss.stacked": True,
+    "comparison": "paper",
     "env.task._target_": "torchrl_oscar.tasks.get_task",
     "env.task.name": lambda saved: saved.get("env.name"),
     "env.make._target_": "torchrl_oscar.envs.make_env",

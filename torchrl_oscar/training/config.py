@@ -38,6 +38,9 @@ __all__ = [
 
 ALGO_NAMES = ("oscar", "sindy_sac", "sac", "dreamerv3")
 MODEL_KINDS = {"oscar": "ensemble", "sindy_sac": "center", "sac": "none", "dreamerv3": "latent"}
+#: the ``comparison`` group's options (conf/comparison): each algorithm its paper preset, or
+#: every SAC-based one the task's OSCAR networks and SAC settings
+COMPARISONS = ("paper", "like_for_like")
 
 
 def model_kind(cfg: DictConfig) -> str:
@@ -148,6 +151,16 @@ def validate(cfg: DictConfig) -> None:
     if cfg.algo.name not in ALGO_NAMES:
         _fail("algo.name", cfg.algo.name, f"allowed: {', '.join(ALGO_NAMES)}")
     _check_paper_settings(cfg)
+    comparison = cfg.get("comparison", "paper")
+    if comparison not in COMPARISONS:
+        _fail("comparison", comparison, f"allowed: {', '.join(COMPARISONS)}")
+    if comparison == "like_for_like" and cfg.algo.name == "dreamerv3":
+        _fail(
+            "comparison",
+            comparison,
+            "DreamerV3 has networks of its own; like_for_like gives "
+            "the SAC-based algorithms (oscar, sindy_sac, sac) OSCAR's networks and SAC settings",
+        )
     kind = OmegaConf.select(cfg, "algo.model")
     if kind is not None and kind not in MODEL_KINDS.values():
         _fail("algo.model", kind, f"allowed: {', '.join(MODEL_KINDS.values())}")

@@ -138,6 +138,7 @@ def run_metadata(
         noise_scale=float(noise.get("scale", 0.0)),
         train_ratio=None if train_ratio is None else float(train_ratio),
         precision=str(cfg.get("precision", "fp32")),
+        comparison=str(cfg.get("comparison", "paper")),
     )
 
 
