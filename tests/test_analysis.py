@@ -16,6 +16,8 @@ from PIL import Image
 from rliable import metrics
 
 from torchrl_oscar.analysis import (
+    ALGO_LABELS,
+    ENV_LABELS,
     GroupKey,
     Interval,
     carry_forward_held,
@@ -35,6 +37,7 @@ from torchrl_oscar.analysis import (
     summarize,
     summary_table,
 )
+from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.figures import (
     draw_iqm_curves,
     draw_learning_curves,
@@ -899,3 +902,17 @@ def test_block_returns_rejects_a_block_that_is_not_first_dash_last() -> None:
     for bad in ["40-21", "0-3", "a-b", "21"]:
         with pytest.raises(Exception, match=f"block '{bad}'"):
             module.parse_block(bad)
+
+
+def test_every_task_and_algorithm_config_has_a_plot_label() -> None:
+    """A new ``conf/env`` or ``conf/algo`` file whose ``name`` plots and tables cannot name
+    fails here (they would show the raw name, as for a system of one's own)."""
+    import yaml
+
+    def names(group: str) -> set[str]:
+        return {yaml.safe_load(p.read_text())["name"] for p in (CONF_DIR / group).glob("*.yaml")}
+
+    envs, algos = names("env"), names("algo")
+    assert {"mountaincar", "acrobot", "swingup", "pendulum", "cartpole_balance"} <= envs
+    assert sorted(envs - set(ENV_LABELS)) == []
+    assert sorted(algos - set(ALGO_LABELS)) == [] and algos

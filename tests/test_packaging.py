@@ -2,7 +2,9 @@
 
 The wheel test builds ``torchrl_oscar`` from a copy of this checkout, installs it (``--no-deps``)
 into a throwaway venv that sees the current interpreter's dependencies but not the source tree
-nor its editable install, and runs ``oscar-train`` / ``oscar-plot`` from an empty folder.
+nor its editable install, and runs ``oscar-train`` / ``oscar-plot`` from an empty folder. The
+build itself warns of nothing, and the wheel's metadata carries the license and a torch bound
+that TorchRL accepts.
 """
 
 from __future__ import annotations
@@ -15,9 +17,14 @@ import sys
 import sysconfig
 import textwrap
 import venv
+import zipfile
+from email.parser import Parser
+from importlib.metadata import requires
 from pathlib import Path
 
 import pytest
+from packaging.requirements import Requirement
+from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,7 +64,8 @@ def _python(code: str, *, python: str = sys.executable, cwd: Path | None = None,
 @pytest.mark.parametrize("module", sorted(LIGHT_IMPORTS))
 def test_light_modules_do_not_import_the_practical_stack(module: str) -> None:
     forbidden = LIGHT_IMPORTS[module]
-    code = _LOADED.format(module=module, walk=module == "torchrl_oscar.theory", forbidden=forbidden)
+    walk = module in ("torchrl_oscar.theory", "torchrl_oscar.analysis")  # packages: every module
+    code = _LOADED.format(module=module, walk=walk, forbidden=forbidden)
     loaded = json.loads(_python(code))
     assert loaded == [], f"import {module} loads {loaded}"
 
@@ -100,28 +108,61 @@ def test_conf_dir_is_the_top_level_folder_in_a_checkout() -> None:
 
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    # Build from a copy: setuptools writes build/ and *.egg-info next to the sources, and a stale
-    # build/lib would leak deleted modules into the wheel.
+def build(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """The wheel built from a copy of the checkout (what a build sees of it: the package, conf/
+    and the files pyproject names), and the build's verbose output."""
     src = tmp_path_factory.mktemp("src")
     for name in ("torchrl_oscar", "conf"):
         shutil.copytree(ROOT / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
-    for name in ("pyproject.toml", "README.md", "setup.py", "setup.cfg", "MANIFEST.in"):
-        if (ROOT / name).exists():
-            shutil.copy2(ROOT / name, src / name)
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy2(ROOT / name, src / name)
     out = tmp_path_factory.mktemp("wheel")
     cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation"]
-    cmd += ["--no-index", "--quiet", "-w", str(out), str(src)]
+    cmd += ["--no-index", "--verbose", "-w", str(out), str(src)]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     (path,) = out.glob("torchrl_oscar-*.whl")
-    return path
+    return path, result.stdout + result.stderr
+
+
+@pytest.fixture(scope="module")
+def wheel(build: tuple[Path, str]) -> Path:
+    return build[0]
+
+
+@pytest.mark.integration
+def test_the_build_warns_of_nothing(build: tuple[Path, str]) -> None:
+    # pip -v indents the backend's own output (where a deprecated pyproject key is reported)
+    backend = [line for line in build[1].splitlines() if line.startswith(" ")]
+    assert backend, "no build output to check"
+    warned = [line for line in backend if "warn" in line.lower() or "deprecat" in line.lower()]
+    assert warned == []
+
+
+def _lower_bound(requirements: list[str], name: str) -> Version:
+    """The ``>=`` bound of ``name`` among unconditional requirement strings."""
+    (req,) = [r for r in map(Requirement, requirements) if r.name == name and r.marker is None]
+    (bound,) = [Version(s.version) for s in req.specifier if s.operator == ">="]
+    return bound
+
+
+@pytest.mark.integration
+def test_wheel_metadata_has_the_license_and_a_torch_bound_torchrl_accepts(wheel: Path) -> None:
+    with zipfile.ZipFile(wheel) as archive:
+        (name,) = [n for n in archive.namelist() if n.endswith(".dist-info/METADATA")]
+        metadata = Parser().parsestr(archive.read(name).decode())
+        licenses = [n for n in archive.namelist() if n.endswith(".dist-info/licenses/LICENSE")]
+        license_text = archive.read(licenses[0]).decode() if licenses else ""
+    assert metadata["License-Expression"] == "MIT"
+    assert metadata["License-File"] == "LICENSE"
+    assert "MIT License" in license_text and "torchrl_oscar contributors" in license_text
+    ours = metadata.get_all("Requires-Dist")
+    # our lower bound on torch is at least the one the installed TorchRL declares
+    assert _lower_bound(ours, "torch") >= _lower_bound(requires("torchrl"), "torch")
 
 
 @pytest.mark.integration
 def test_wheel_holds_every_module_and_config(wheel: Path) -> None:
-    import zipfile
-
     names = set(zipfile.ZipFile(wheel).namelist())
     package = ROOT / "torchrl_oscar"
     expected = {f"torchrl_oscar/{p.relative_to(package)}" for p in package.rglob("*.py")}

@@ -1,4 +1,5 @@
-"""``oscar-plot --by KEY``: runs grouped by a key of their resolved ``config.yaml`` (issue 32).
+"""``oscar-plot --by KEY``: runs grouped by a key of their resolved ``config.yaml`` (since
+``57906c7``, 2026-12-21).
 
 The runs are real tiny ones (``torchrl_oscar.training.run``), so the keys are read from the
 ``config.yaml`` training writes; the old-key case reads the committed on_limits ablation.
@@ -50,7 +51,7 @@ def sweep(tmp_path_factory) -> Path:
 
 
 def test_runs_that_differ_in_one_key_are_refused_without_by_naming_the_key(sweep) -> None:
-    with pytest.raises(ValueError, match=r"seeds \[0\] twice.*differ in algo\.sac\.tau"):
+    with pytest.raises(ValueError, match=r"seeds \[0\] twice.*differ in .*algo\.sac\.tau"):
         group_runs(load_runs([sweep / "sac_tau0.005", sweep / "sac_tau0.05"]))
 
 

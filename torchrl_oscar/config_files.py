@@ -2,8 +2,8 @@
 (:func:`flatten_config`); standard library only, so the result readers can use it too.
 
 The repository keeps them in its top-level ``conf/``; the wheel ships that folder as
-``torchrl_oscar/conf`` (pyproject's ``package-dir``). A source checkout or an editable install
-reads the top-level folder itself. Both ``oscar-train`` (``conf/config.yaml``) and the DPCBE
+``torchrl_oscar/conf`` (pyproject's hatch ``sources`` mapping). A source checkout or an
+editable install reads the top-level folder itself. Both ``oscar-train`` (``conf/config.yaml``) and the DPCBE
 entry (``conf/dpcbe.yaml``) compose from here.
 """
 

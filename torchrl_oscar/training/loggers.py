@@ -9,6 +9,9 @@ Metrics are logged against real env steps. A run resumed from the checkpoint tak
   crashed process logged past ``n`` (:class:`ResumableTensorboardLogger`);
 - W&B: the same run id, rewound to the W&B step of the checkpoint (``resume_from=
   "<id>?_step=<k>"``); offline runs carry the rewind point and the server applies it at sync.
+
+Each W&B run also carries a group, a job type and tags (:func:`wandb_grouping`), so that a
+workspace grouped by them averages the seeds of one method without hand-filtering.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from hydra.types import RunMode
 from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import Logger
@@ -25,8 +29,18 @@ from torchrl.record.loggers.tensorboard import TensorboardLogger
 
 from torchrl_oscar.config_files import flatten_config
 from torchrl_oscar.results import write_text_atomically
+from torchrl_oscar.training.config import model_kind
 
-__all__ = ["ResumableTensorboardLogger", "is_wandb", "logger_state", "make_logger"]
+__all__ = [
+    "ResumableTensorboardLogger",
+    "is_wandb",
+    "logger_state",
+    "make_logger",
+    "wandb_grouping",
+]
+
+#: the ``wandb.init`` arguments :func:`wandb_grouping` fills
+WANDB_GROUPING = ("group", "job_type", "tags")
 
 
 class ResumableTensorboardLogger(TensorboardLogger):
@@ -91,6 +105,9 @@ def make_logger(
     extra: dict[str, Any] = {}
     if _is(target, "WandbLogger"):
         extra["reinit"] = "create_new"  # K seeds in one process: one W&B run each
+        # a resumed run keeps the grouping it started with; a key set in cfg.logger wins
+        grouping = {**wandb_grouping(cfg), **_saved_grouping(saved)}
+        extra.update((k, v) for k, v in grouping.items() if k not in cfg.logger)
     if resume_step is not None:
         if _is(target, "CSVLogger"):
             _cut_csv_scalars(run_dir / exp_name / "scalars", resume_step)
@@ -103,17 +120,76 @@ def make_logger(
     return factory(exp_name=exp_name, **{dir_key: str(run_dir)}, **extra)
 
 
+def _hydra_node(cfg: DictConfig) -> DictConfig | None:
+    """Hydra's own config of the run: ``cfg.hydra`` (a composed config keeps it), else the
+    running Hydra app's (``oscar-train``, in each job of a sweep); ``None`` outside Hydra."""
+    node = cfg.get("hydra") if isinstance(cfg, DictConfig) else None
+    if node is not None:
+        return node
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.get() if HydraConfig.initialized() else None
+
+
+def wandb_grouping(cfg: DictConfig) -> dict[str, Any]:
+    """The W&B ``group``, ``job_type`` and ``tags`` of a run of ``cfg``.
+
+    - ``group``: the experiment (``+experiment=<name>``), else the sweep (a multirun: the name
+      of its folder, ``hydra.sweep.dir``), else ``<env>_<algo>``: the runs compared together;
+    - ``job_type``: the algorithm, so the seeds of one method average within the group;
+    - ``tags``: the env, the algorithm, ``lambda=<λ>`` where the algorithm samples models from
+      the ball (OSCAR: λ is part of what the run is, as in ``run.json``), and the comparison
+      (``paper`` or ``like_for_like``).
+
+    Examples:
+        >>> cfg = OmegaConf.create({"env": {"name": "acrobot"}, "algo": {"name": "sac"},
+        ...                         "hydra": {"runtime": {"choices": {}}}})
+        >>> wandb_grouping(cfg)
+        {'group': 'acrobot_sac', 'job_type': 'sac', 'tags': ['acrobot', 'sac', 'paper']}
+        >>> cfg.hydra.runtime.choices.experiment = "fig1b_acrobot_curves"
+        >>> wandb_grouping(cfg)["group"]
+        'fig1b_acrobot_curves'
+    """
+    env, algo = str(cfg.env.name), str(cfg.algo.name)
+    group = f"{env}_{algo}"
+    hydra = _hydra_node(cfg)
+    if hydra is not None:
+        experiment = OmegaConf.select(hydra, "runtime.choices.experiment")
+        sweep_dir = OmegaConf.select(hydra, "sweep.dir")
+        if experiment:
+            group = str(experiment)
+        elif OmegaConf.select(hydra, "mode") == RunMode.MULTIRUN and sweep_dir:
+            group = Path(str(sweep_dir)).name
+    tags = [env, algo]
+    if model_kind(cfg) == "ensemble":
+        tags.append(f"lambda={float(cfg.algo.ball.scale):g}")
+    tags.append(str(cfg.get("comparison", "paper")))
+    return {"group": group, "job_type": algo, "tags": tags}
+
+
+def _saved_grouping(saved: dict | None) -> dict[str, Any]:
+    """The grouping a checkpoint recorded (:func:`logger_state`); ``{}`` before it did."""
+    return {key: saved[f"wandb_{key}"] for key in WANDB_GROUPING if f"wandb_{key}" in (saved or {})}
+
+
 def is_wandb(logger: Logger | None) -> bool:
     """Whether ``logger`` is TorchRL's W&B logger (checked by name: wandb stays optional)."""
     return logger is not None and _is(type(logger).__name__, "WandbLogger")
 
 
 def logger_state(logger: Logger | None) -> dict[str, Any]:
-    """What a resumed run needs to continue ``logger``'s run: the W&B run id and its last step."""
+    """What a resumed run needs to continue ``logger``'s run: the W&B run id, its last step
+    and its grouping (:func:`wandb_grouping`, kept by a resume whatever its command line)."""
     experiment = getattr(logger, "experiment", None)
     if not is_wandb(logger):
         return {}
-    return {"wandb_id": experiment.id, "wandb_step": max(int(experiment.step) - 1, 0)}
+    return {
+        "wandb_id": experiment.id,
+        "wandb_step": max(int(experiment.step) - 1, 0),
+        "wandb_group": experiment.group,
+        "wandb_job_type": experiment.job_type,
+        "wandb_tags": list(experiment.tags),
+    }
 
 
 def _cut_csv_scalars(scalars_dir: Path, last_step: int) -> None:
