@@ -30,9 +30,20 @@ stop_when_held: null       # N: stop a seed that has solved the task once its la
 held_return: null          # carries it forward); null: the task's solving bar
 
 hydra:
+  # Hydra writes nothing into run_dir: the run does, once it holds run_dir's lock (a launch the
+  # lock refuses leaves a live run's folder as it was; a named resume of a missing folder
+  # creates nothing). The run writes Hydra's snapshot (.hydra/<time>/: config, hydra,
+  # overrides) and the job log (train.log) into run_dir (training/run_record.py:
+  # open_run_folders).
   run:
-    dir: ${run_dir}
-  sweep:
+    dir: .                 # Hydra's job folder (it creates it): the working directory
+  sweep:                   # a sweep's job folders (conf/experiment: each job's run_dir)
     dir: multirun/${now:%Y%m%d_%H%M%S}
     subdir: ${hydra.job.num}
-  output_subdir: .hydra/${now:%Y%m%d_%H%M%S}
+  output_subdir: null      # the run writes run_dir/.hydra/<time>/ instead
+  job_logging:
+    root:
+      handlers: [console]  # train.log is opened by the run, in run_dir
+    handlers:
+      file:
+        delay: true        # Hydra's own file handler: never opened

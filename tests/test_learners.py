@@ -180,10 +180,15 @@ def test_reading_keys_feeds_the_module_another_entry() -> None:
 def test_the_loss_is_a_config_choice_validated_up_front(tmp_path) -> None:
     cfg = compose(tiny("oscar", "mountaincar", tmp_path, "algo/loss=td3"))
     validate(cfg)
-    assert cfg.algo.loss.name == "td3" and cfg.algo.loss.actor.num_cells == [32, 32]
+    assert cfg.algo.loss.name == "td3"
+    assert cfg.algo.loss.networks.actor_network.num_cells == [32, 32]
     assert compose(tiny("sac", "mountaincar", tmp_path)).algo.loss.name == "sac"
-    bad = [("algo.loss.name=ppo", "algo.loss.name='ppo'"), ("precision=bf16", "precision")]
-    for override, message in [*bad, ("algo.loss.policy_delay=0", "policy_delay")]:
+    bad = [("algo.loss.module._target_=ppo", "algo.loss.module._target_='ppo'")]
+    for override, message in [
+        *bad,
+        ("precision=bf16", "precision"),
+        ("algo.loss.every.loss_actor=0", "every"),
+    ]:
         with pytest.raises(ConfigError, match=message):
             validate(compose(tiny("oscar", "mountaincar", tmp_path, "algo/loss=td3", override)))
 
@@ -216,6 +221,9 @@ def test_a_run_config_from_before_the_added_keys_still_resumes(tmp_path) -> None
     saved["env"].pop("make", None)
     OmegaConf.save(OmegaConf.create(saved), tmp_path / "config.yaml")
     check_same_run(tmp_path / "config.yaml", cfg)  # the default loss is how it trained
+    saved["algo"]["loss"] = {"name": "sac", "stacked": True}  # before the loss was a node
+    OmegaConf.save(OmegaConf.create(saved), tmp_path / "config.yaml")
+    check_same_run(tmp_path / "config.yaml", cfg)
     with pytest.raises(ConfigError, match="algo.loss.name: 'sac' -> 'td3'"):
         check_same_run(
             tmp_path / "config.yaml",

@@ -133,3 +133,28 @@ def test_the_example_trains_oscar_on_a_system_outside_the_package_from_any_folde
     # SINDy found the oscillator's cubic term in v' (the sparse truth: -0.05 x² v)
     last_fit = [line for line in (run_dir / "equations.txt").read_text().splitlines() if line]
     assert last_fit[-1].startswith("v' = ") and "x^2 v" in last_fit[-1]
+
+
+@pytest.mark.parametrize("algo", ["sac", "sindy_sac"])
+def test_any_algorithm_runs_on_an_own_system_without_a_preset_file(
+    algo, monkeypatch, tmp_path
+) -> None:
+    """``conf/paper/<env>_<algo>.yaml`` is optional: the example's conf folder has a preset for
+    OSCAR only, and SAC and SINDy-SAC compose and train on its system with the algo defaults."""
+    from training_utils import TINY, TINY_MODEL
+
+    from torchrl_oscar.training import run
+
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    assert not (OWN_CONF / "paper" / f"vanderpol_{algo}.yaml").exists()
+    extra = [*TINY, "algo.batch_size=16", "logger=none"]
+    if algo == "sindy_sac":
+        extra += TINY_MODEL
+    cfg = compose([*_own(f"run_dir={tmp_path}"), f"algo={algo}", *extra])
+    validate(cfg)
+    assert "paper_settings" not in cfg
+    summary = run(cfg)
+    assert (
+        len(summary.returns) == 2
+        and json.loads((tmp_path / "run.json").read_text())["algo"] == algo
+    )

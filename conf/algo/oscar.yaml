@@ -1,7 +1,7 @@
 # OSCAR (Algorithm 2): E-SINDy + confidence ball + Thompson-sampled models; SAC on s ‖ vec(W)
 # trained Dyna-style on imagined batches that are consumed directly (not stored).
 defaults:
-  - loss: sac              # the loss the learner trains with: sac | td3 (algo/loss=td3)
+  - loss: sac              # the loss: sac | td3 | ddpg | iql | redq | crossq (algo/loss=ddpg; conf/algo/loss)
   - _self_
 
 name: oscar

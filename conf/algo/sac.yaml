@@ -1,6 +1,6 @@
 # SAC: model-free, one update per real step from the real replay buffer (batch 256, no LayerNorm).
 defaults:
-  - loss: sac              # the loss the learner trains with: sac | td3 (algo/loss=td3)
+  - loss: sac              # the loss: sac | td3 | ddpg | iql | redq | crossq (algo/loss=ddpg; conf/algo/loss)
   - _self_
 
 name: sac

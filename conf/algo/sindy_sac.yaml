@@ -1,7 +1,7 @@
 # SINDy-SAC (Arora et al. 2022): Dyna with the single centre model; imagined transitions are
 # stored in a second replay buffer and SAC trains from it. Networks read the state only.
 defaults:
-  - loss: sac              # the loss the learner trains with: sac | td3 (algo/loss=td3)
+  - loss: sac              # the loss: sac | td3 | ddpg | iql | redq | crossq (algo/loss=ddpg; conf/algo/loss)
   - _self_
 
 name: sindy_sac

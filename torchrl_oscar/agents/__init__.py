@@ -16,6 +16,7 @@ from torchrl_oscar.agents.learner import (
     PerSeedLearners,
     ReadingKeys,
     loss_optimizers,
+    loss_parameter_groups,
 )
 from torchrl_oscar.agents.networks import (
     BoundedLogStdNormal,
@@ -24,6 +25,7 @@ from torchrl_oscar.agents.networks import (
     make_actor,
     make_critic,
     make_deterministic_actor,
+    make_value_critic,
     with_exploration_noise,
     with_in_keys,
 )
@@ -45,10 +47,12 @@ __all__ = [
     "SeedStackedAdam",
     "StackedMLP",
     "loss_optimizers",
+    "loss_parameter_groups",
     "make_actor",
     "make_critic",
     "make_deterministic_actor",
     "make_dreamer_v3",
+    "make_value_critic",
     "with_exploration_noise",
     "with_in_keys",
 ]

@@ -16,7 +16,7 @@ Batches carry a leading seed dim ``[K, b]``; ``active`` (bool ``[K]``) says whic
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import torch
@@ -25,7 +25,14 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import TargetNetUpdater
 
-__all__ = ["Learner", "LossLearner", "PerSeedLearners", "ReadingKeys", "loss_optimizers"]
+__all__ = [
+    "Learner",
+    "LossLearner",
+    "PerSeedLearners",
+    "ReadingKeys",
+    "loss_optimizers",
+    "loss_parameter_groups",
+]
 
 
 @runtime_checkable
@@ -81,25 +88,57 @@ class ReadingKeys(TensorDictModuleBase):
         return tensordict
 
 
+def loss_parameter_groups(loss: LossModule) -> dict[str, list[torch.Tensor]]:
+    """The loss's trainable tensors by group: ``"<name>"`` for each ``<name>_network_params``
+    the loss holds (``actor``, ``qvalue``, ``value``, …; its ``target_*`` copies are not
+    trained) and ``"alpha"`` for a trainable ``log_alpha*`` (SAC-like losses that tune α).
+    Group ``<name>`` is trained by the loss term ``loss_<name>``."""
+    groups: dict[str, list[torch.Tensor]] = {}
+    for attr, module in loss.named_children():
+        if attr.endswith("_network_params") and not attr.startswith("target_"):
+            tensors = [p for p in module.parameters() if p.requires_grad]
+            if tensors:
+                groups[attr.removesuffix("_network_params")] = tensors
+    alphas = [
+        p
+        for name, p in loss.named_parameters(recurse=False)
+        if name.startswith("log_alpha") and p.requires_grad
+    ]
+    if alphas:
+        groups["alpha"] = alphas
+    return groups
+
+
 def loss_optimizers(
-    loss: LossModule, lr: Mapping[str, float], optimizer: type = torch.optim.Adam
+    loss: LossModule, lr: Mapping[str, float], optimizer: Callable[..., Any] = torch.optim.Adam
 ) -> dict[str, torch.optim.Optimizer]:
-    """One optimiser per loss term, over the parameters that term trains: ``loss_actor`` the
-    actor's, ``loss_qvalue`` the critics', ``loss_alpha`` the entropy coefficient (where the
-    loss tunes one). ``lr`` maps ``"actor"``, ``"qvalue"``, ``"alpha"`` to learning rates."""
-    groups = {
-        "loss_actor": getattr(loss, "actor_network_params", None),
-        "loss_qvalue": getattr(loss, "qvalue_network_params", None),
+    """One optimiser per parameter group of the loss (:func:`loss_parameter_groups`), keyed by
+    the loss term that trains it (``"loss_actor"``, ``"loss_qvalue"``, ``"loss_value"``,
+    ``"loss_alpha"``); ``lr`` maps each group name to its learning rate.
+
+    Raises:
+        ValueError: a group has no learning rate in ``lr``, or the loss has a trainable
+            parameter in no group (named), so that no part of a loss silently never trains.
+    """
+    groups = loss_parameter_groups(loss)
+    missing = sorted(set(groups) - set(lr))
+    if missing:
+        raise ValueError(
+            f"{type(loss).__name__} trains parameter groups {sorted(groups)}; no learning "
+            f"rate for {missing} (lr has {sorted(lr)})"
+        )
+    grouped = {id(t) for tensors in groups.values() for t in tensors}
+    orphans = [
+        name for name, p in loss.named_parameters() if p.requires_grad and id(p) not in grouped
+    ]
+    if orphans:
+        raise ValueError(
+            f"{type(loss).__name__} has trainable parameters that no optimiser would train: "
+            f"{', '.join(orphans)} (groups: {sorted(groups)}; see loss_parameter_groups)"
+        )
+    return {
+        f"loss_{name}": optimizer(tensors, lr=float(lr[name])) for name, tensors in groups.items()
     }
-    out: dict[str, torch.optim.Optimizer] = {}
-    for term, params in groups.items():
-        if params is not None:
-            tensors = list(params.flatten_keys().values())
-            out[term] = optimizer(tensors, lr=float(lr[term.removeprefix("loss_")]))
-    log_alpha = getattr(loss, "log_alpha", None)
-    if isinstance(log_alpha, torch.Tensor) and log_alpha.requires_grad:
-        out["loss_alpha"] = optimizer([log_alpha], lr=float(lr["alpha"]))
-    return out
 
 
 #: TorchRL loss outputs -> logged names (as :class:`~torchrl_oscar.agents.SACLearner`'s)
@@ -114,7 +153,9 @@ class LossLearner:
         loss: any ``torchrl.objectives.LossModule`` (its value estimator already made, e.g.
             ``loss.make_value_estimator(gamma=0.99)``).
         optimizers: loss term (``"loss_actor"``, ...) -> the optimiser of what it trains
-            (:func:`loss_optimizers`). A term without an optimiser is logged, not trained.
+            (:func:`loss_optimizers`, which refuses a loss whose parameters it would not all
+            train). A term without an optimiser (one with no parameters of its own) is logged;
+            an optimiser whose term the loss does not compute is refused at the first update.
         policy: the module to act with (it shares the trained parameters), e.g. the actor,
             or the actor followed by exploration noise for TD3.
         target_updater: e.g. ``SoftUpdate(loss, tau=0.005)``; ``None`` without targets.
@@ -180,6 +221,8 @@ class LossLearner:
             batch = batch[0]
         out = self.loss(batch)
         terms = {k: v for k, v in out.items() if k.startswith("loss_")}
+        if self.n_updates == 0:
+            self._check_terms(terms)
         due = [k for k in terms if self.n_updates % self.every.get(k, 1) == 0]
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
@@ -197,6 +240,15 @@ class LossLearner:
                 self._sums[name] = self._sums[name] + value if name in self._sums else value
         self._count += 1
 
+    def _check_terms(self, terms: Mapping[str, torch.Tensor]) -> None:
+        """Every optimiser's term must be one the loss computes (else its group never steps)."""
+        unknown = sorted(set(self.optimizers) - set(terms))
+        if unknown:
+            raise ValueError(
+                f"{type(self.loss).__name__} computes the terms {sorted(terms)}; the optimisers "
+                f"of {unknown} would never step (name each optimiser by the term that trains it)"
+            )
+
     def pop_metrics(self) -> list[dict[str, float]]:
         sums, count = self._sums, self._count
         self._sums, self._count = {}, 0
@@ -212,16 +264,35 @@ class LossLearner:
 
     @torch.no_grad()
     def q_values(self, slot: int, batch: TensorDictBase) -> torch.Tensor | None:
-        """The smallest of the loss's Q-networks on ``batch`` (``None`` if it has none)."""
-        net = getattr(self.loss, "qvalue_network", None)
-        params = getattr(self.loss, "qvalue_network_params", None)
-        if net is None or params is None:
+        """The smallest of the loss's Q-networks on ``batch``, read under the loss's own
+        critic and keys (``qvalue_network``, or DDPG's ``value_network``; its
+        ``state_action_value`` key) in eval mode, so that a diagnostic moves no
+        normalisation statistics (CrossQ's batch renorm). ``None`` if the loss has no Q(s, a).
+        """
+        critic = self._q_critic()
+        if critic is None:
             return None
-        values = []
-        for i in range(params.shape[0]):
-            with params[i].to_module(net):
-                values.append(net(batch.select(*net.in_keys).clone())["state_action_value"])
+        net, params, key = critic
+        stacked = [params[i] for i in range(params.shape[0])] if params.batch_dims else [params]
+        was_training = net.training
+        net.eval()
+        try:
+            values = []
+            for one in stacked:
+                with one.to_module(net):
+                    values.append(net(batch.select(*net.in_keys).clone()).get(key))
+        finally:
+            net.train(was_training)
         return torch.stack(values).min(0).values.squeeze(-1)
+
+    def _q_critic(self) -> tuple[torch.nn.Module, TensorDictBase, Any] | None:
+        key = self.loss.tensor_keys.state_action_value
+        for name in ("qvalue", "value"):
+            net = getattr(self.loss, f"{name}_network", None)
+            params = getattr(self.loss, f"{name}_network_params", None)
+            if net is not None and params is not None and key in net.out_keys:
+                return net, params, key
+        return None
 
     def seed(self, k: int) -> LossLearner:
         if k != 0:

@@ -10,6 +10,7 @@ from torch import nn
 from torchrl.data import Composite, TensorSpec
 from torchrl.modules import (
     AdditiveGaussianModule,
+    BatchRenorm1d,
     ProbabilisticActor,
     TanhModule,
     TanhNormal,
@@ -23,6 +24,7 @@ __all__ = [
     "make_actor",
     "make_critic",
     "make_deterministic_actor",
+    "make_value_critic",
     "with_exploration_noise",
     "with_in_keys",
 ]
@@ -40,6 +42,8 @@ class FlatConcatMLP(nn.Module):
         num_cells: hidden widths (the paper: ``(256, 256)``).
         layer_norm: LayerNorm after every hidden linear layer (OSCAR; PQN-style).
         activation: hidden activation class.
+        batch_renorm: batch renormalisation (``torchrl.modules.BatchRenorm1d``) after every
+            hidden linear layer instead (CrossQ's critics); not with ``layer_norm``.
     """
 
     def __init__(
@@ -49,8 +53,12 @@ class FlatConcatMLP(nn.Module):
         num_cells: Sequence[int] = (256, 256),
         layer_norm: bool = True,
         activation: type[nn.Module] = nn.ReLU,
+        *,
+        batch_renorm: bool = False,
     ) -> None:
         super().__init__()
+        if layer_norm and batch_renorm:
+            raise ValueError("layer_norm and batch_renorm are two norms: choose one")
         self.event_dims = [len(shape) for shape in event_shapes]
         in_features = sum(int(torch.Size(shape).numel()) for shape in event_shapes)
         layers: list[nn.Module] = []
@@ -59,6 +67,8 @@ class FlatConcatMLP(nn.Module):
             layers.append(nn.Linear(width, int(cells)))
             if layer_norm:
                 layers.append(nn.LayerNorm(int(cells)))
+            if batch_renorm:
+                layers.append(BatchRenorm1d(int(cells)))
             layers.append(activation())
             width = int(cells)
         layers.append(nn.Linear(width, out_features))
@@ -165,11 +175,28 @@ def make_critic(
     *,
     num_cells: Sequence[int] = (256, 256),
     layer_norm: bool = True,
+    batch_renorm: bool = False,
 ) -> ValueOperator:
-    """A Q-network ``Q(in_keys…, a)`` writing ``"state_action_value"``, sized from the specs."""
+    """A Q-network ``Q(in_keys…, a)`` writing ``"state_action_value"``, sized from the specs
+    (``batch_renorm``: CrossQ's critic, see :class:`FlatConcatMLP`)."""
     shapes = [*_event_shapes(observation_spec, in_keys), tuple(action_spec.shape)]
-    net = FlatConcatMLP(shapes, 1, num_cells, layer_norm)
+    net = FlatConcatMLP(shapes, 1, num_cells, layer_norm, batch_renorm=batch_renorm)
     return ValueOperator(net, in_keys=[*in_keys, "action"])
+
+
+def make_value_critic(
+    observation_spec: Composite,
+    action_spec: TensorSpec,
+    in_keys: Sequence[str] = ("observation", "W"),
+    *,
+    num_cells: Sequence[int] = (256, 256),
+    layer_norm: bool = True,
+) -> ValueOperator:
+    """A state-value network ``V(in_keys…)`` writing ``"state_value"`` (IQL's value net),
+    sized from the specs; ``action_spec`` is taken for the network factories' common
+    signature and unused."""
+    net = FlatConcatMLP(_event_shapes(observation_spec, in_keys), 1, num_cells, layer_norm)
+    return ValueOperator(net, in_keys=list(in_keys), out_keys=["state_value"])
 
 
 def with_in_keys(actor: ProbabilisticActor, in_keys: Sequence[str]) -> ProbabilisticActor:

@@ -21,7 +21,10 @@ from torchrl_oscar.envs.model_env import ON_LIMITS
 from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
 from torchrl_oscar.modules.sampler import NULL_SPACES
 from torchrl_oscar.training.errors import ConfigError
+from torchrl_oscar.training.loss_configs import register_loss_configs
 from torchrl_oscar.training.systems import check_target, episode_steps, make_task
+
+register_loss_configs()  # conf/algo/loss/*.yaml take their module schemas from the ConfigStore
 
 __all__ = [
     "ALGO_NAMES",
@@ -53,7 +56,6 @@ def model_kind(cfg: DictConfig) -> str:
 
 
 #: the losses ``algo/loss`` offers (conf/algo/loss/)
-LOSS_NAMES = ("sac", "td3")
 
 
 def stacked_sac(cfg: DictConfig) -> bool:
@@ -259,24 +261,51 @@ def _check_sac_family(cfg: DictConfig, kind: str) -> None:
 
 
 def _check_loss(cfg: DictConfig) -> None:
-    """``algo.loss``: a known loss, its settings in range; bf16 and compile need the stacked
-    SAC learner (the loss learners run TorchRL's modules as they are)."""
+    """``algo.loss``, a loss node (conf/algo/loss/sac.yaml names its parts): ``module`` a
+    partial ``_target_`` that imports, ``networks`` partial network factories with an
+    ``actor_network``, ``target_updater`` and ``exploration`` null or partial ``_target_``s,
+    ``lr`` positive rates, ``every`` positive ints; only SAC has the stacked learner, and
+    bf16 and compile need it (the loss learners run TorchRL's modules as they are)."""
     loss = OmegaConf.select(cfg, "algo.loss")
     if loss is None:
         return
-    if loss.get("name") not in LOSS_NAMES:
-        _fail("algo.loss.name", loss.get("name"), f"allowed: {', '.join(LOSS_NAMES)}")
-    if loss.name == "td3":
-        for key in ("policy_noise", "noise_clip", "exploration_noise"):
-            _positive_float(cfg, f"algo.loss.{key}", allow_zero=True)
-        _positive_int(cfg, "algo.loss.policy_delay")
-        if loss.get("stacked", False):
-            _fail("algo.loss.stacked", True, "only SAC has a stacked learner (algo/loss=sac)")
+    if loss.get("stacked", False) and loss.get("name") != "sac":
+        _fail("algo.loss.stacked", True, "only SAC has a stacked learner (algo/loss=sac)")
     if not stacked_sac(cfg):
         if cfg.get("precision", "fp32") != "fp32":
             _fail("precision", cfg.precision, "bf16 needs algo/loss=sac, algo.loss.stacked=true")
         if cfg.get("compile", False):
             _fail("compile", cfg.compile, "needs algo/loss=sac, algo.loss.stacked=true")
+    if loss.get("module") is None:
+        if not stacked_sac(cfg):
+            _fail("algo.loss.module", None, "a loss _target_ (see conf/algo/loss/sac.yaml)")
+        return  # a config written before the loss was a node: the stacked SAC learner
+    _partial_target(cfg, "algo.loss.module")
+    networks = loss.get("networks")
+    if not isinstance(networks, DictConfig) or "actor_network" not in networks:
+        _fail("algo.loss.networks", networks, "a mapping naming at least actor_network")
+    for name in networks:
+        _partial_target(cfg, f"algo.loss.networks.{name}")
+    for key in ("target_updater", "exploration", "optimizer"):
+        if loss.get(key) is not None:
+            _partial_target(cfg, f"algo.loss.{key}")
+    if not isinstance(loss.get("lr"), DictConfig) or not loss.lr:
+        _fail("algo.loss.lr", loss.get("lr"), "a mapping: parameter group -> learning rate")
+    for group in loss.lr:
+        _positive_float(cfg, f"algo.loss.lr.{group}")
+    for term in loss.get("every") or {}:
+        _positive_int(cfg, f"algo.loss.every.{term}")
+
+
+def _partial_target(cfg: DictConfig, key: str) -> None:
+    """``key`` is a node whose ``_target_`` imports and that is partial (called later with
+    what only the run has: specs, networks, the loss)."""
+    node = OmegaConf.select(cfg, key)
+    if not isinstance(node, DictConfig):
+        _fail(key, node, "must be a node with a _target_")
+    check_target(node.get("_target_"), f"{key}._target_")
+    if node.get("_partial_") is not True:
+        _fail(f"{key}._partial_", node.get("_partial_"), "must be true")
 
 
 def _check_dreamer(cfg: DictConfig) -> None:

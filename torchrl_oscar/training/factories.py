@@ -5,16 +5,16 @@ Dimensions always come from the environments' specs, never from YAML.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictSequential
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import SACLoss, SoftUpdate, TD3Loss
 
 from torchrl_oscar.agents import (
     Learner,
@@ -22,13 +22,13 @@ from torchrl_oscar.agents import (
     PerSeedLearners,
     SACLearner,
     loss_optimizers,
-    with_exploration_noise,
     with_in_keys,
 )
 from torchrl_oscar.envs import BallCenterTransform, OscarModelEnv, ReplayBufferStartStates
 from torchrl_oscar.envs.replay import REAL_KEYS
 from torchrl_oscar.library import FeatureLibrary
 from torchrl_oscar.modules import ConfidenceBall, ModelSampler, SINDyBallLearner, SINDyDynamics
+from torchrl_oscar.modules.model_learner import ModelLearner
 from torchrl_oscar.tasks import Task
 from torchrl_oscar.training.collect import make_collector
 from torchrl_oscar.training.config import ConfigError, model_kind, stacked_sac
@@ -74,14 +74,28 @@ class Components:
     learner: Learner
     real_buffer: TensorDictReplayBuffer
     slot: int = 0
-    library: FeatureLibrary | None = None
-    sindy: SINDyDynamics | None = None
-    ball: ConfidenceBall | None = None
     sampler: ModelSampler | None = None
     model_env: OscarModelEnv | None = None
     imagined_buffer: TensorDictReplayBuffer | None = None
-    #: SINDy and the ball, learnt from the real data (model-based algorithms)
-    model: SINDyBallLearner | None = None
+    #: the model learnt from the real data (model-based algorithms): the one owner of its
+    #: state (:class:`SINDyBallLearner`: SINDy and the ball), checkpointed through its
+    #: ``state_dict`` / ``load_state_dict``, so a model learner of one's own is too
+    model: ModelLearner | None = None
+
+    @property
+    def library(self) -> FeatureLibrary | None:
+        """The model learner's feature library (a view: ``None`` without one)."""
+        return getattr(self.model, "library", None)
+
+    @property
+    def sindy(self) -> SINDyDynamics | None:
+        """The model learner's SINDy model (a view: ``None`` without one)."""
+        return getattr(self.model, "sindy", None)
+
+    @property
+    def ball(self) -> ConfidenceBall | None:
+        """The model learner's confidence ball (a view: ``None`` without one)."""
+        return getattr(self.model, "ball", None)
 
 
 @dataclass
@@ -139,7 +153,12 @@ def make_seed_group(cfgs: Sequence[DictConfig], task: Task) -> SeedGroup:
         parts.append(_seed_parts(cfg, task))
     cfg = cfgs[0]
     algo = cfg.algo
-    learner = make_learner(cfgs, [p["actor"] for p in parts], [p["critic"] for p in parts])
+    learner = make_learner(
+        cfgs,
+        [p["actor"] for p in parts],
+        [p["critic"] for p in parts],
+        [p["networks"] for p in parts],
+    )
     if not stacked_sac(cfg):  # the policies the loss learners act with (TD3: with noise)
         for k, p in enumerate(parts):
             p["policy"] = learner.seed(k).policy(_acting_keys(cfg))
@@ -161,12 +180,14 @@ def make_seed_group(cfgs: Sequence[DictConfig], task: Task) -> SeedGroup:
     seeds = []
     for slot, (one, p) in enumerate(zip(cfgs, parts, strict=True)):
         p.pop("critic")  # trained (with its twin and targets) inside the learner
+        p.pop("networks")
+        library, sindy, ball = p.pop("library"), p.pop("sindy"), p.pop("ball")
         model = None
-        if p["sindy"] is not None:
+        if sindy is not None:
             model = SINDyBallLearner(
-                p["library"],
-                p["sindy"],
-                p["ball"],
+                library,
+                sindy,
+                ball,
                 warmup_episodes=int(one.algo.warmup_episodes),
                 freeze_after=one.algo.get("freeze_model_after"),
             )
@@ -185,9 +206,11 @@ def make_learner(
     cfgs: Sequence[DictConfig],
     actors: Sequence[torch.nn.Module],
     critics: Sequence[torch.nn.Module],
+    networks: Sequence[Mapping[str, torch.nn.Module]] | None = None,
 ) -> Learner:
     """The K seeds' learner: the stacked :class:`SACLearner` for ``algo/loss=sac`` (the fast
-    path, ``algo.loss.stacked``), else one :func:`make_loss_learner` per seed."""
+    path, ``algo.loss.stacked``), else one :func:`make_loss_learner` per seed, given each
+    seed's networks by the loss's keyword (``networks[k]``; default: actor and Q critic)."""
     cfg = cfgs[0]
     if stacked_sac(cfg):
         return SACLearner(
@@ -198,54 +221,58 @@ def make_learner(
             compile=bool(cfg.get("compile", False)),
             **OmegaConf.to_container(cfg.algo.sac, resolve=True),
         )
+    if networks is None:
+        networks = [
+            {"actor_network": a, "qvalue_network": c} for a, c in zip(actors, critics, strict=True)
+        ]
     return PerSeedLearners(
-        [make_loss_learner(one, a, c) for one, a, c in zip(cfgs, actors, critics, strict=True)]
+        [make_loss_learner(one, nets) for one, nets in zip(cfgs, networks, strict=True)]
     )
 
 
-def make_loss_learner(
-    cfg: DictConfig, actor: torch.nn.Module, critic: torch.nn.Module
-) -> LossLearner:
-    """One seed's TorchRL loss (``algo.loss``: ``sac`` → ``SACLoss``, ``td3`` → ``TD3Loss``)
-    with its optimisers and ``SoftUpdate``; γ, τ and the learning rates from ``algo.sac``."""
-    sac, loss_cfg = cfg.algo.sac, cfg.algo.loss
-    spec = actor.spec["action"] if hasattr(actor, "spec") else None
-    lr = {"actor": sac.actor_lr, "qvalue": sac.critic_lr, "alpha": sac.alpha_lr}
-    every: dict[str, int] = {}
-    if loss_cfg.name == "sac":
-        loss = SACLoss(
-            actor,
-            critic,
-            num_qvalue_nets=2,
-            loss_function=sac.loss_function,
-            alpha_init=sac.alpha_init,
-            fixed_alpha=sac.fixed_alpha,
-            action_spec=spec,
+def make_loss_learner(cfg: DictConfig, networks: Mapping[str, torch.nn.Module]) -> LossLearner:
+    """One seed's TorchRL loss from the ``algo.loss`` node: ``module`` (a partial loss
+    ``_target_``, e.g. TorchRL's ``DDPGLossConfig``) called with ``networks`` (the loss's
+    network arguments by keyword) and the action spec where it takes one; its optimisers
+    (:func:`loss_optimizers` over every parameter group, ``algo.loss.lr``), its target updater
+    (``algo.loss.target_updater``, or none) and the policy to act with (the actor, through
+    ``algo.loss.exploration`` when given)."""
+    node = cfg.algo.loss
+    actor = networks["actor_network"]
+    spec = _action_spec(actor)
+    make = instantiate(node.module)
+    takes_spec = "action_spec" in node.module  # SAC-like losses bound their actions with it
+    loss = make(**networks, action_spec=spec) if takes_spec else make(**networks)
+    named = node.get("loss_class")
+    if named is not None and type(loss) is not get_class(named):
+        raise ConfigError(
+            f"algo.loss.loss_class={named!r}, but algo.loss.module built {type(loss).__name__}"
         )
-        policy = actor
-    elif loss_cfg.name == "td3":
-        spec = actor[-1].spec["action"]
-        loss = TD3Loss(
-            actor,
-            critic,
-            action_spec=spec,
-            num_qvalue_nets=2,
-            policy_noise=float(loss_cfg.policy_noise),
-            noise_clip=float(loss_cfg.noise_clip),
-            loss_function=sac.loss_function,
-        )
-        policy = with_exploration_noise(actor, spec, float(loss_cfg.exploration_noise))
-        every["loss_actor"] = int(loss_cfg.policy_delay)
-    else:
-        raise ConfigError(f"algo.loss.name={loss_cfg.name!r} is invalid: allowed: sac, td3")
-    loss.make_value_estimator(gamma=float(sac.gamma))
+    policy = actor
+    if node.get("exploration") is not None:
+        policy = instantiate(node.exploration)(actor, spec)
+    updater = None
+    if node.get("target_updater") is not None:
+        updater = instantiate(node.target_updater)(loss)
+    optimizer = instantiate(node.optimizer) if node.get("optimizer") is not None else None
+    lr = OmegaConf.to_container(node.lr, resolve=True)
+    every = node.get("every")
     return LossLearner(
         loss,
-        loss_optimizers(loss, lr),
+        loss_optimizers(loss, lr, optimizer) if optimizer else loss_optimizers(loss, lr),
         policy=policy,
-        target_updater=SoftUpdate(loss, tau=float(sac.tau)),
-        every=every,
+        target_updater=updater,
+        every=OmegaConf.to_container(every, resolve=True) if every is not None else {},
     )
+
+
+def _action_spec(actor: torch.nn.Module):
+    """The action spec an actor acts in (a ``ProbabilisticActor``'s, or the ``TanhModule``
+    that ends a deterministic one)."""
+    spec = getattr(actor, "spec", None)
+    if spec is None and isinstance(actor, torch.nn.Sequential | TensorDictSequential):
+        spec = getattr(actor[-1], "spec", None)
+    return spec["action"] if spec is not None and "action" in spec else spec
 
 
 def _acting_keys(cfg: DictConfig) -> list[str]:
@@ -278,12 +305,13 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
         train_keys = ["observation"]
     acting_keys = _acting_keys(cfg)
     obs_spec, action_spec = env.observation_spec_unbatched, env.action_spec_unbatched
-    # the loss may need another actor than SAC's (TD3: deterministic): algo.loss.actor
-    actor_cfg = OmegaConf.select(cfg, "algo.loss.actor") or algo.network.actor
-    actor = instantiate(actor_cfg)(obs_spec, action_spec, in_keys=train_keys).to(device)
-    critic = instantiate(algo.network.critic)(obs_spec, action_spec, in_keys=train_keys)
-    critic = critic.to(device)
-    _check_networks_run(env, actor, critic)
+    networks = {  # the loss's network arguments (SAC: actor_network, qvalue_network)
+        name: instantiate(node)(obs_spec, action_spec, in_keys=train_keys).to(device)
+        for name, node in _network_nodes(cfg).items()
+    }
+    actor = networks["actor_network"]
+    critic = networks.get("qvalue_network", networks.get("value_network"))
+    _check_networks_run(env, networks)
     policy = actor
     if acting_keys != train_keys and stacked_sac(cfg):  # the loss learners' come later
         policy = with_in_keys(actor, acting_keys)
@@ -292,6 +320,7 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
         "eval_env": eval_env,
         "actor": actor,
         "critic": critic,
+        "networks": networks,
         "policy": policy,
         "real_buffer": real_buffer,
         "library": library,
@@ -302,8 +331,30 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
     }
 
 
-def _check_networks_run(env: EnvBase, actor: ProbabilisticActor, critic: torch.nn.Module) -> None:
-    """Run the networks once on a fake tensordict (checks the keys match the specs)."""
+def _network_nodes(cfg: DictConfig) -> dict[str, DictConfig]:
+    """``algo.loss.networks`` (actor first), or SAC's actor and critic from ``algo.network``
+    (a config written before the loss named its networks)."""
+    nodes = OmegaConf.select(cfg, "algo.loss.networks")
+    if nodes is None:
+        return {"actor_network": cfg.algo.network.actor, "qvalue_network": cfg.algo.network.critic}
+    if "actor_network" not in nodes:
+        raise ConfigError(
+            f"algo.loss.networks={sorted(nodes)} is invalid: it must name the actor_network"
+        )
+    return {"actor_network": nodes.actor_network} | {
+        name: node for name, node in nodes.items() if name != "actor_network"
+    }
+
+
+def _check_networks_run(env: EnvBase, networks: Mapping[str, torch.nn.Module]) -> None:
+    """Run the networks once on a fake tensordict (checks the keys match the specs): the
+    actor, then each critic on its action, on a batch of one in eval mode (batch-renorm
+    critics take batches, and a check must not move their statistics)."""
     with torch.no_grad():
-        td = env.fake_tensordict()
-        critic(actor(td))
+        td = networks["actor_network"](env.fake_tensordict())
+        for name, net in networks.items():
+            if name != "actor_network":
+                was_training = net.training
+                net.eval()
+                net(td.unsqueeze(0))
+                net.train(was_training)
