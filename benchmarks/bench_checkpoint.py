@@ -15,9 +15,8 @@ is most of a checkpoint's bytes. Per size:
 * ``load plain``: TorchRL's :class:`~torchrl.checkpoint.RunCheckpointer` ``restore`` of the same
   checkpoint without verification.
 
-A resume verifies the newest checkpoint three times before training (``resume_state``'s
-``latest_checkpoint`` and ``saved_run_state``, then ``restore``): add two ``verify`` to
-``load verified`` for a resume's whole cost.
+A resume verifies the newest checkpoint once (``resume_state``'s search; ``restore`` then
+loads what it found), so ``load verified`` is a resume's whole cost of reading it.
 
 Run: ``python benchmarks/bench_checkpoint.py`` (one thread; prints a table, updates
 results.json; about a minute). The files are written to a temporary folder on the disk that

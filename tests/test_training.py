@@ -345,6 +345,67 @@ def test_a_checkpoint_from_before_buffer_rows_resumes_exactly(algo, tmp_path) ->
     assert "real_buffer_rows" in components and "real_buffer" not in components
 
 
+class _Saved:
+    """A state as a checkpoint component (what an old checkpoint's part saved)."""
+
+    def __init__(self, state) -> None:
+        self.state = state
+
+    def state_dict(self):
+        return self.state
+
+    def load_state_dict(self, state) -> None:
+        self.state = state
+
+
+def _as_checkpoint_before_model_state(path: Path) -> None:
+    """Rewrite a checkpoint as checkpoints were before the model learner saved itself: its
+    SINDy model and ball as components ``sindy`` and ``ball``, SINDy's input names in the run
+    state, the sampler's generator state as a tensor, no integrity record."""
+    manifest_file = path / "manifest.json"
+    manifest = json.loads(manifest_file.read_text())
+    model = Checkpoint.read_component(path, "model")
+    sampler = Checkpoint.read_component(path, "sampler")
+    run_state = Checkpoint.read_component(path, "run_state")
+    old = {
+        "sindy": _Saved(model["sindy"]),
+        "ball": _Saved(model["ball"]),
+        "sampler": _Saved({"state": torch.from_numpy(sampler["state"])}),
+        "run_state": {**run_state, "sindy_input_names": model["input_names"]},
+    }
+    staged = Checkpoint(**old).save(path.parent / "staged-old-parts")
+    for name in ("model", "sampler", "run_state"):
+        shutil.rmtree(path / manifest["components"].pop(name)["path"])
+    for name, record in Checkpoint.manifest(staged)["components"].items():
+        shutil.move(staged / record["path"], path / "components" / f"old-{name}")
+        manifest["components"][name] = {**record, "path": f"components/old-{name}"}
+    shutil.rmtree(staged)
+    manifest.pop("integrity", None)
+    manifest_file.write_text(json.dumps(manifest))
+
+
+def test_a_checkpoint_from_before_the_model_learner_saved_itself_resumes_exactly(
+    tmp_path,
+) -> None:
+    straight = run(compose(tiny("oscar", "mountaincar", tmp_path / "straight", "episodes=3")))
+    split = tmp_path / "split"
+    run(compose(tiny("oscar", "mountaincar", split, "episodes=2")))
+    _as_checkpoint_before_model_state(latest_checkpoint(split))
+    components = Checkpoint.manifest(latest_checkpoint(split))["components"]
+    assert {"sindy", "ball"} <= set(components) and "model" not in components
+    resumed = run(compose(tiny("oscar", "mountaincar", split, "episodes=3", "resume=auto")))
+    assert resumed.returns == straight.returns[2:]
+    assert resumed.last_metrics["loss/qvalue"] == straight.last_metrics["loss/qvalue"]
+    assert (split / "equations.txt").read_text() == (
+        tmp_path / "straight" / "equations.txt"
+    ).read_text()
+    components = Checkpoint.manifest(latest_checkpoint(split))["components"]
+    assert "model" in components and not {"sindy", "ball"} & set(components)  # the new way
+    assert "sindy_input_names" not in Checkpoint.read_component(
+        latest_checkpoint(split), "run_state"
+    )
+
+
 def test_resume_refuses_other_settings(tmp_path) -> None:
     run(compose(tiny("oscar", "mountaincar", tmp_path)))
     changed = tiny("oscar", "mountaincar", tmp_path, "resume=auto", "episodes=3")

@@ -8,9 +8,13 @@ Examples::
     oscar-train resume=runs/mountaincar_oscar_seed0_20261214_101500 episodes=40
 
 A config that cannot run prints one line (``oscar-train: error: <key>=<value> ...``) and exits
-with status 2, before any training. A SIGTERM or SIGINT (a Slurm pre-emption, Ctrl-C) lets the
-current episode finish, writes a checkpoint and exits with status 128 + the signal number
-(143 for SIGTERM): continue with ``resume=<run_dir>`` or ``resume=auto``.
+with status 2, before any training. So does a launch into a ``run_dir`` another process trains
+into, and it writes nothing there: Hydra's snapshot (``.hydra/<time>/``) and ``train.log`` are
+written by the run once it holds the folder's lock (``conf/config.yaml``'s ``hydra`` section).
+A SIGTERM or SIGINT (a Slurm pre-emption, Ctrl-C) lets the current episode finish, writes a
+checkpoint and exits with status 128 + the signal number (143 for SIGTERM): continue with
+``resume=<run_dir>`` or ``resume=auto``. An exception ends the run with its files closed and
+its W&B run finished (marked failed); the finished episodes' rows and the last checkpoint stay.
 """
 
 from __future__ import annotations

@@ -4,9 +4,14 @@
 episode it measures the current model on the new (held-out) episode and feeds the ball with
 the model's *predictions* (not the observed next states, eqs. 9–10); after the warm-up it fits
 SINDy on all real data once; after the Dyna phase it refits on all real data.
+
+:class:`ModelLearner` is what the Dyna loop asks of a model learner; one of one's own is
+checkpointed with the run through its ``state_dict`` / ``load_state_dict``.
 """
 
 from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 from tensordict import TensorDictBase
@@ -15,7 +20,30 @@ from torchrl_oscar.library import FeatureLibrary
 from torchrl_oscar.modules.ball import ConfidenceBall
 from torchrl_oscar.modules.sindy import SINDyDynamics
 
-__all__ = ["SINDyBallLearner", "one_step_error"]
+__all__ = ["ModelLearner", "SINDyBallLearner", "one_step_error"]
+
+
+@runtime_checkable
+class ModelLearner(Protocol):
+    """What the Dyna loop calls on ``Components.model`` after each real episode: :meth:`observe`
+    (then imagination once :attr:`is_fitted`), :meth:`refit`, :meth:`metrics`; and what the
+    run's checkpoint saves and restores (:meth:`state_dict`, :meth:`load_state_dict`: the
+    whole learnt state, tensors, numbers, strings and lists of them)."""
+
+    @property
+    def is_fitted(self) -> bool: ...
+
+    def observe(self, episode: int, data: TensorDictBase, real) -> dict: ...
+
+    def fitted_at(self, episode: int) -> bool: ...
+
+    def refit(self, episode: int, real) -> bool: ...
+
+    def metrics(self) -> dict[str, float]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
 def _transitions(data: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -48,7 +76,9 @@ class SINDyBallLearner:
             ``None``: never.
 
     A loop calls, per real episode: :meth:`observe` (then imagination, if
-    :attr:`is_fitted`), :meth:`refit`, and reads :meth:`metrics`.
+    :attr:`is_fitted`), :meth:`refit`, and reads :meth:`metrics` (:class:`ModelLearner`); a
+    checkpoint saves :meth:`state_dict`: SINDy's and the ball's, SINDy's input names and the
+    episode of the first fit.
 
     Examples:
         >>> from torchrl_oscar import ConfidenceBall, SINDyDynamics, get_task, make_env
@@ -134,6 +164,34 @@ class SINDyBallLearner:
             return False
         self._fit(real)
         return True
+
+    def state_dict(self) -> dict[str, Any]:
+        """SINDy's and the ball's states, SINDy's input names (its equations' names) and the
+        episode of the first fit: all a resumed run needs to continue exactly."""
+        names = self.sindy.input_names
+        return {
+            "sindy": self.sindy.state_dict(),
+            "ball": self.ball.state_dict(),
+            "input_names": None if names is None else list(names),
+            "first_fit_at": self._first_fit_at,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Load what :meth:`state_dict` returned (tensors are copied into SINDy's and the
+        ball's buffers, on their devices); ``first_fit_at`` may be absent (older checkpoints).
+
+        Raises:
+            KeyError: ``state`` lacks ``"sindy"`` or ``"ball"`` (named).
+        """
+        missing = [key for key in ("sindy", "ball") if key not in state]
+        if missing:
+            raise KeyError(f"SINDyBallLearner state lacks {missing} (it has {sorted(state)})")
+        self.sindy.load_state_dict(state["sindy"])
+        self.ball.load_state_dict(state["ball"])
+        names = state.get("input_names")
+        self.sindy.input_names = None if names is None else list(names)
+        first = state.get("first_fit_at")
+        self._first_fit_at = None if first is None else int(first)
 
     def metrics(self) -> dict[str, float]:
         """The model's size and the ball's shape (empty before the first fit)."""

@@ -20,6 +20,7 @@ batches or replay them), ``algo.updates_per_real_step`` (model-free), ``algo.los
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
 from functools import partial
@@ -43,8 +44,13 @@ from torchrl_oscar.training.diagnostics import (
 )
 from torchrl_oscar.training.evaluation import evaluate_policy
 from torchrl_oscar.training.factories import SeedGroup, make_seed_group
-from torchrl_oscar.training.run_lock import hold_run_folders
-from torchrl_oscar.training.run_record import RunSummary, SeedRecord, resume_state
+from torchrl_oscar.training.run_record import (
+    Resume,
+    RunSummary,
+    SeedRecord,
+    open_run_folders,
+    resume_state,
+)
 from torchrl_oscar.training.systems import make_task
 
 __all__ = ["RunSummary", "run"]
@@ -62,7 +68,10 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
 
     A SIGTERM or SIGINT (e.g. a Slurm pre-emption) lets the current episode finish, writes a
     checkpoint and returns with :attr:`RunSummary.stopped_by` set; ``resume=<run_dir>``
-    continues the run from there. The run folders are locked while the run trains.
+    continues the run from there. The run folders are locked while the run trains
+    (:func:`~torchrl_oscar.training.run_record.open_run_folders`); an exception closes every
+    seed's files, collectors and logger run, and leaves the finished rows and the last
+    checkpoints as they were.
     """
     validate(cfg)
     with open_dict(cfg):
@@ -71,7 +80,7 @@ def run(cfg: DictConfig) -> RunSummary | list[RunSummary]:
     summaries = [RunSummary(run_dir=Path(str(one.run_dir))) for one in cfgs]
     torch.set_num_threads(int(cfg.threads))
     task = make_task(cfg)
-    with hold_run_folders(cfg), StopOnSignal() as stop:
+    with open_run_folders(cfg), StopOnSignal() as stop:
         while True:
             resumes = [resume_state(one) for one in cfgs]
             going = [i for i, resume in enumerate(resumes) if resume != "done"]
@@ -95,14 +104,30 @@ def _train_seeds(
     cfg: DictConfig,
     task: Task,
     cfgs: list[DictConfig],
-    resumes: list[str | None],
+    resumes: list[Resume | None],
     summaries: list[RunSummary],
     stop: StopOnSignal,
 ) -> bool:
     """Train these seeds (none of them done) side by side until each has finished, a signal
     came, or some seed stopped early while others go on: then ``True``, every seed
     checkpointed, so that :func:`run` rebuilds the batch without the stopped ones (a smaller
-    stack costs less per update; a finished seed would otherwise ride along, masked)."""
+    stack costs less per update; a finished seed would otherwise ride along, masked).
+    However it ends, every seed's record is closed (results file, logger run) and the real
+    collectors and envs are shut."""
+    with contextlib.ExitStack() as stack:
+        return _train_seeds_in(cfg, task, cfgs, resumes, summaries, stop, stack)
+
+
+def _train_seeds_in(
+    cfg: DictConfig,
+    task: Task,
+    cfgs: list[DictConfig],
+    resumes: list[Resume | None],
+    summaries: list[RunSummary],
+    stop: StopOnSignal,
+    stack: contextlib.ExitStack,
+) -> bool:
+    """:func:`_train_seeds`'s body; what it opens is closed by ``stack``."""
     if cfg.compile:
         # each batch compiles its own graphs: an earlier batch's (before a regroup, or an
         # earlier job of a sequential sweep) would count against dynamo's recompile limit, 8
@@ -111,18 +136,23 @@ def _train_seeds(
     algo = cfg.algo
     group = make_seed_group(cfgs, task)  # seeds torch's RNG per seed as it builds them
     seeds, learner = group.seeds, group.learner
+    for c in seeds:  # closed last; the real envs are closed by their collectors
+        stack.callback(c.eval_env.close)
     np.random.seed(cfgs[0].seed)
     records = [
-        SeedRecord(
-            one,
-            task,
-            partial(RunCheckpoint, components=c, every=one.checkpoint_every),
-            res,
-            summary,
+        stack.enter_context(
+            SeedRecord(
+                one,
+                task,
+                partial(RunCheckpoint, components=c, every=one.checkpoint_every),
+                res,
+                summary,
+            )
         )
         for one, c, res, summary in zip(cfgs, seeds, resumes, summaries, strict=True)
     ]
     real = RealEpisodes.of_seeds(seeds, learner, algo)
+    stack.callback(real.shutdown)
     for record in records:  # last, so the continuation draws exactly what the original would
         if record.checkpoint.resumed:
             record.checkpoint.restore_rng()
@@ -134,6 +164,7 @@ def _train_seeds(
         disable=not cfg.progress,
         desc=f"{task.name}/{algo.name}" + (f" ×{len(seeds)} seeds" if len(seeds) > 1 else ""),
     )
+    stack.callback(bar.close)
     regroup = False
     for _ in bar:
         active = [k for k, record in enumerate(records) if not record.finished]
@@ -157,7 +188,7 @@ def _train_seeds(
                 with timers[k]("model"):
                     metrics[k] |= model.observe(episodes[k], data[k], seeds[k].real_buffer)
                     if model.fitted_at(episodes[k]):
-                        records[k].write_equations(model.sindy, task)
+                        _write_equations(records[k], model, task)
             # 3. imagination with a learner update per imagined batch (lines 17–31)
             n_steps = [
                 _n_imagined(cfg, data[k].shape[0]) if k in data and seeds[k].model.is_fitted else 0
@@ -173,7 +204,7 @@ def _train_seeds(
                     metrics[k] |= imagined[k]
                     started = time.perf_counter()
                     if seeds[k].model.refit(episodes[k], seeds[k].real_buffer):
-                        records[k].write_equations(seeds[k].sindy, task)
+                        _write_equations(records[k], seeds[k].model, task)
                         timers[k].seconds["refit"] += time.perf_counter() - started
                 metrics[k] |= seeds[k].model.metrics()
         updates = learner.updates
@@ -207,11 +238,15 @@ def _train_seeds(
             break
         if regroup:
             break
-    bar.close()
-    real.shutdown()
-    for record in records:
-        record.close()
     return regroup
+
+
+def _write_equations(record: SeedRecord, model, task: Task) -> None:
+    """The fitted SINDy model's equations into the seed's ``equations.txt`` (a model learner
+    of one's own without a ``sindy`` writes none)."""
+    sindy = getattr(model, "sindy", None)
+    if sindy is not None:
+        record.write_equations(sindy, task)
 
 
 def _n_imagined(cfg: DictConfig, episode_length: int) -> int:
@@ -234,7 +269,7 @@ def _imagine(group: SeedGroup, cfg: DictConfig, n_steps: list[int]) -> list[dict
     real = None
     if OmegaConf.select(cfg, "algo.real_fraction", default=0.0):
         dtype = seeds[0].sampler.dtype
-        centers = torch.stack([c.ball.center.to(dtype) for c in seeds])  # [K, p, d]
+        centers = torch.stack([c.sampler.ball.center.to(dtype) for c in seeds])  # [K, p, d]
         n = max(1, round(algo.real_fraction * algo.imagined_batch))
         real = RealRows([c.real_buffer for c in seeds], centers, n)
     imagination = Imagination(

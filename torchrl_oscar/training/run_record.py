@@ -1,18 +1,28 @@
 """A run's lifecycle and files, shared by the Dyna and DreamerV3 loops.
 
-A :class:`SeedRecord` is one seed's side of a run: its folder (``config.yaml``,
-``results.csv``, ``run.json``, ``equations.txt``), its logger, its checkpoint and its counters.
+:func:`open_run_folders` holds the run's folders (one writer,
+:func:`~torchrl_oscar.training.run_lock.hold_run_folders`) and, for a run Hydra launched, writes
+Hydra's snapshot and the log there only once they are held. A :class:`SeedRecord` (a context
+manager) is one seed's side of a run: its folder (``config.yaml``, ``results.csv``,
+``run.json``, ``equations.txt``), its logger, its checkpoint and its counters; leaving it,
+however the block ends, closes the files and finishes the logger's run.
 :func:`resume_state` decides whether a run starts, continues or is already done;
 :func:`stop_reason` whether a seed stops early (``stop_at_return``, ``stop_when_held``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
-from typing import Any
+from types import TracebackType
+from typing import Any, Literal
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_oscar.results import (
@@ -26,23 +36,34 @@ from torchrl_oscar.results import (
 )
 from torchrl_oscar.tasks import Task
 from torchrl_oscar.training.checkpointing import (
+    CheckpointSearch,
     RunCheckpoint,
     check_same_run,
-    latest_checkpoint,
+    find_checkpoints,
     resume_requested,
     run_config,
 )
 from torchrl_oscar.training.config import ConfigError, model_kind
 from torchrl_oscar.training.loggers import is_wandb, logger_state, make_logger
+from torchrl_oscar.training.run_lock import hold_run_folders
 
 __all__ = [
+    "HYDRA_DIR",
+    "Resume",
     "RunSummary",
     "SeedRecord",
     "close_logger",
+    "open_run_folders",
     "resume_state",
     "run_metadata",
     "stop_reason",
 ]
+
+#: where in a run folder the run writes Hydra's snapshot of each launch (``<time>/``)
+HYDRA_DIR = ".hydra"
+
+#: Hydra's default job log format (``hydra/job_logging/default.yaml``)
+_HYDRA_LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"
 
 
 @dataclass
@@ -60,12 +81,31 @@ class RunSummary:
     stop_reason: str | None = None
 
 
-def resume_state(cfg: DictConfig) -> str | None:
-    """``"resume"``, ``"done"`` (a sweep rerun over a finished job) or ``None`` (fresh)."""
+@dataclass(frozen=True)
+class Resume:
+    """A seed continuing from its newest intact checkpoint, as :func:`resume_state` found and
+    verified it (once: the restore reads the same search)."""
+
+    checkpoints: CheckpointSearch
+
+
+def resume_state(cfg: DictConfig) -> Resume | Literal["done"] | None:
+    """:class:`Resume`, ``"done"`` (a sweep rerun over a finished job) or ``None`` (fresh).
+
+    The run folder's checkpoints are verified here, once
+    (:func:`~torchrl_oscar.training.checkpointing.find_checkpoints`); nothing is written, and
+    a missing folder is not created.
+
+    Raises:
+        ConfigError: a named resume without a checkpoint, a resume under other settings, or a
+            fresh run into a folder that holds a run's checkpoint.
+        DamagedCheckpointError: checkpoints exist, none of them intact.
+    """
     run_dir = Path(str(cfg.run_dir))
-    if resume_requested(cfg.resume, run_dir):
+    found = find_checkpoints(run_dir)
+    if resume_requested(cfg.resume, run_dir, found=found):
         check_same_run(run_dir / "config.yaml", cfg)
-        saved_state = RunCheckpoint.saved_run_state(run_dir)
+        saved_state = RunCheckpoint.saved_run_state(run_dir, found=found)
         stopped = saved_state.get("finished") and _stop_still_on(cfg, saved_state)
         if saved_state["episode"] >= cfg.episodes or stopped:
             done = f"all {saved_state['episode']} episodes done (episodes={cfg.episodes})"
@@ -74,8 +114,8 @@ def resume_state(cfg: DictConfig) -> str | None:
                 done = f"stopped after episode {saved_state['episode']} ({reason})"
             print(f"{run_dir}: {done}")
             return "done"
-        return "resume"
-    if latest_checkpoint(run_dir) is not None:
+        return Resume(found)
+    if found.path is not None:
         raise ConfigError(
             f"run_dir={str(run_dir)!r} already holds a run's checkpoint: continue it with "
             f"resume={run_dir} (or resume=auto), or choose another run_dir"
@@ -142,28 +182,126 @@ def run_metadata(
     )
 
 
-def close_logger(logger) -> None:
-    """Flush and close the logger's backend (W&B writes its offline run at ``finish``)."""
+def close_logger(logger, *, failed: bool = False) -> None:
+    """Flush and close the logger's backend (W&B writes its offline run at ``finish``; a run
+    that ``failed`` is finished with exit code 1, so W&B marks it failed)."""
     experiment = getattr(logger, "experiment", None)
-    for method in ("finish", "close"):
-        if callable(getattr(experiment, method, None)):
-            getattr(experiment, method)()
+    finish = getattr(experiment, "finish", None)
+    if callable(finish):
+        if failed:
+            try:
+                finish(exit_code=1)
+                return
+            except TypeError:  # a backend whose finish takes no exit code
+                pass
+        finish()
+        return
+    close = getattr(experiment, "close", None)
+    if callable(close):
+        close()
+
+
+@contextlib.contextmanager
+def open_run_folders(cfg: DictConfig) -> Iterator[None]:
+    """Hold the folders ``cfg`` trains into for the block
+    (:func:`~torchrl_oscar.training.run_lock.hold_run_folders`: one writer); then, for a run
+    Hydra launched (``oscar-train``, a sweep's job), write Hydra's snapshot into
+    ``run_dir/.hydra/<time>/`` (``config.yaml``, ``hydra.yaml``, ``overrides.yaml``) and log
+    into ``run_dir/<job name>.log`` (``train.log``, where Hydra's job logging has a file
+    handler) until the block ends.
+
+    Hydra itself writes nothing into ``run_dir`` (``conf/config.yaml``: ``hydra.run.dir: .``,
+    ``hydra.output_subdir: null``, its file handler never opened), so a launch the lock
+    refuses leaves a live run's folder byte for byte as it was, and a named resume of a
+    folder that does not exist creates nothing (no lock is taken, nothing is written).
+
+    Raises:
+        RunFolderBusy: another process holds one of the folders.
+    """
+    with hold_run_folders(cfg) as locks:
+        hydra = _hydra_app_config()
+        if not locks or hydra is None:
+            yield
             return
+        run_dir = Path(str(cfg.run_dir))
+        _write_hydra_snapshot(run_dir / HYDRA_DIR, cfg, hydra)
+        with _job_log_file(run_dir, hydra.hydra):
+            yield
+
+
+def _hydra_app_config() -> DictConfig | None:
+    """The running Hydra app's own config (``{"hydra": ...}``), ``None`` outside one (a run
+    started from Python, e.g. ``run(compose(...))``)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return HydraConfig.instance().cfg if HydraConfig.initialized() else None
+
+
+def _write_hydra_snapshot(folder: Path, cfg: DictConfig, hydra: DictConfig) -> Path:
+    """What Hydra writes as ``output_subdir`` (the job's config, Hydra's config, the command
+    line's overrides) into ``folder/<YYYYmmdd_HHMMSS>/``, a new folder per launch."""
+    stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
+    target, n = folder / stamp, 1
+    while target.exists():  # two launches within one second
+        target, n = folder / f"{stamp}_{n}", n + 1
+    target.mkdir(parents=True)
+    job = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
+    files = {
+        "config.yaml": job,
+        "hydra.yaml": hydra,
+        "overrides.yaml": OmegaConf.select(hydra, "hydra.overrides.task", default=[]),
+    }
+    for name, node in files.items():
+        (target / name).write_text(OmegaConf.to_yaml(node), encoding="utf-8")
+    return target
+
+
+@contextlib.contextmanager
+def _job_log_file(run_dir: Path, hydra: DictConfig) -> Iterator[None]:
+    """Log the root logger's records into ``run_dir/<job name>.log`` (appended, Hydra's file
+    handler's format) for the block, where Hydra's job logging declares a file handler."""
+    handler_cfg = OmegaConf.select(hydra, "job_logging.handlers.file")
+    if handler_cfg is None:  # a job logging without a file (hydra/job_logging=stdout, ...)
+        yield
+        return
+    formatter = OmegaConf.select(hydra, "job_logging.handlers.file.formatter")
+    fmt = _HYDRA_LOG_FORMAT
+    if formatter is not None:
+        fmt = OmegaConf.select(hydra, f"job_logging.formatters.{formatter}.format") or fmt
+    name = OmegaConf.select(hydra, "job.name") or "train"
+    handler = logging.FileHandler(run_dir / f"{name}.log", encoding="utf-8")
+    handler.setFormatter(logging.Formatter(fmt))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        handler.close()
 
 
 class SeedRecord:
     """One seed's run folder, logger, checkpoint and counters (:attr:`state`, what the
-    checkpoint holds besides the components).
+    checkpoint holds besides the components), as a context manager.
+
+    Entering restores the checkpoint (for a :class:`Resume`), writes ``config.yaml`` (or
+    ``config_resumed.yaml``), opens ``results.csv`` / ``run.json`` and starts the logger's run.
+    Leaving, however the block ends, closes the results file and finishes the logger's run
+    (W&B: marked failed when the block raised); the rows of the finished episodes and the last
+    checkpoint stay as they were written (a failed episode writes neither).
 
     Args:
         cfg: the seed's config (an int ``seed``).
         task: the task (for ``run.json``).
         checkpoint: builds the seed's :class:`RunCheckpoint` from ``run_dir=`` and
             ``run_state=`` (the counters it saves with the components).
-        resume: :func:`resume_state`'s answer (``"resume"`` or ``None``).
+        resume: :func:`resume_state`'s answer (a :class:`Resume` or ``None``).
         summary: the :class:`RunSummary` to fill.
         counters: further counters the loop keeps in :attr:`state` (and so in the checkpoint),
             with their starting values (the DreamerV3 loop: its ``updates``).
+
+    Raises:
+        TypeError: ``resume`` is neither a :class:`Resume` nor ``None``.
     """
 
     def __init__(
@@ -171,13 +309,15 @@ class SeedRecord:
         cfg: DictConfig,
         task: Task,
         checkpoint,
-        resume: str | None,
+        resume: Resume | None,
         summary: RunSummary,
         *,
         counters: dict[str, Any] | None = None,
     ) -> None:
-        self.cfg, self.summary = cfg, summary
-        self.run_dir = run_dir = Path(str(cfg.run_dir))
+        if resume is not None and not isinstance(resume, Resume):
+            raise TypeError(f"resume must be a Resume or None, got {resume!r}")
+        self.cfg, self.task, self.summary, self.resume = cfg, task, summary, resume
+        self.run_dir = Path(str(cfg.run_dir))
         self.state: dict[str, Any] = {
             "episode": 0,
             "env_steps": 0,
@@ -186,17 +326,44 @@ class SeedRecord:
             "finished": False,
             **(counters or {}),
         }
-        self.checkpoint: RunCheckpoint = checkpoint(run_dir=run_dir, run_state=self.state)
+        self.checkpoint: RunCheckpoint = checkpoint(run_dir=self.run_dir, run_state=self.state)
+        self.results: ResultsWriter | None = None
+        self.logger = None
+        self.started = time.perf_counter()
+        #: this seed has finished (solved, or all episodes done) and sits out the updates
+        self.finished = False
+        self._open = False
+
+    def __enter__(self) -> SeedRecord:
+        try:
+            self._start()
+        except BaseException:
+            self.close(failed=True)
+            raise
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close(failed=exc_type is not None)
+
+    def _start(self) -> None:
+        cfg, run_dir, resume = self.cfg, self.run_dir, self.resume
+        self._open = True
         resumed_after = None
-        if resume:
-            # tensors load onto the devices they were saved from and are copied into the live
-            # objects (a resume may change `device`); the RNG states are drawn again later
-            self.checkpoint.restore()
+        if resume is not None:
+            # tensors load onto this run's device (a resume may change `device`, e.g. a GPU
+            # run continued on a CPU machine); the RNG states are drawn again later
+            device = torch.device(str(cfg.device))
+            self.checkpoint.restore(found=resume.checkpoints, map_location=device)
             resumed_after = self.state["episode"]
         run_dir.mkdir(parents=True, exist_ok=True)
         name = "config_resumed.yaml" if resume else "config.yaml"
         OmegaConf.save(run_config(cfg), run_dir / name)
-        metadata = run_metadata(cfg, task, run_dir, resumed_after=resumed_after)
+        metadata = run_metadata(cfg, self.task, run_dir, resumed_after=resumed_after)
         self.results = ResultsWriter(run_dir, metadata, resume_after=resumed_after)
         _keep_equations_up_to(run_dir, resumed_after)
         resume_step = self.state["env_steps"] if resume else None
@@ -204,8 +371,6 @@ class SeedRecord:
         if self.logger is not None and not resume:
             self.logger.log_hparams(run_config(cfg))
         self.started = time.perf_counter() - self.state["wall_s"]
-        #: this seed has finished (solved, or all episodes done) and sits out the updates
-        self.finished = False
 
     @property
     def episode(self) -> int:
@@ -234,6 +399,8 @@ class SeedRecord:
     def finish_episode(self, length: int, metrics: dict, eval_return: float | None) -> None:
         """Write the results row and the logs of the episode just done; decide whether the seed
         stops; set what its checkpoint will hold."""
+        if not self._open or self.results is None:
+            raise RuntimeError(f"{self.run_dir}: SeedRecord.finish_episode outside its `with`")
         cfg, state = self.cfg, self.state
         state["episode"] += 1
         state["wall_s"] = time.perf_counter() - self.started
@@ -262,9 +429,18 @@ class SeedRecord:
         state["stop_reason"] = reason
         state["logger"] = logger_state(self.logger)
 
-    def close(self) -> None:
-        self.results.close()
-        close_logger(self.logger)
+    def close(self, *, failed: bool = False) -> None:
+        """Close the results file and finish the logger's run (``failed``: W&B marks it so);
+        a second call does nothing."""
+        if not self._open:
+            return
+        self._open = False
+        try:
+            if self.results is not None:
+                self.results.close()
+        finally:
+            if self.logger is not None:
+                close_logger(self.logger, failed=failed)
 
 
 def _keep_equations_up_to(run_dir: Path, episode: int | None) -> None:
