@@ -2,7 +2,8 @@
 
 Reads every run below the given folders, groups them (:func:`~torchrl_oscar.analysis.
 group_runs`) and prints one line per block of episodes (``21-40``: episodes 21 to 40) with,
-per group, the mean training return of each seed over the block (mean ± std across seeds) and
+per group, the mean training return of each seed over the block (mean ± s.e. across seeds, or
+± std with ``--spread std``) and
 the share of the block's episodes that reached the goal (:meth:`~torchrl_oscar.tasks.Task.
 reached_goal`), then the probability that a seed of
 the reference group (``--reference``, a group's label; the first group by default) beats a
@@ -61,8 +62,20 @@ def block_means(
     return means, float("nan") if None in goals else float(np.mean(goals))
 
 
-def table(runs: list[RunResults], blocks: Sequence[tuple[int, int]], reference: str | None) -> str:
-    """The Markdown table, one line per block."""
+#: what "±" can stand for: the standard error of the seed mean, or the std across seeds
+SPREADS = {"se": "s.e.", "std": "std"}
+
+
+def table(
+    runs: list[RunResults],
+    blocks: Sequence[tuple[int, int]],
+    reference: str | None,
+    spread: str = "se",
+) -> str:
+    """The Markdown table, one line per block; ``spread`` (:data:`SPREADS`) is what "±" is,
+    named in the header."""
+    if spread not in SPREADS:
+        raise ValueError(f"spread={spread!r}: allowed {', '.join(SPREADS)}")
     grouped = group_runs(runs)
     if not grouped:
         raise ValueError("no runs found")
@@ -75,7 +88,8 @@ def table(runs: list[RunResults], blocks: Sequence[tuple[int, int]], reference: 
         raise ValueError(f"reference {reference!r} is not a group here; groups: {list(groups)}")
     others = [label for label in groups if label != reference]
     labels = [reference, *others]
-    header = ["episodes", *labels, "goal rate " + " / ".join(labels)] + [
+    header = [f"episodes (mean ± {SPREADS[spread]} over seeds)", *labels]
+    header += ["goal rate " + " / ".join(labels)] + [
         f"P({reference} > {label})" for label in others
     ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -87,8 +101,10 @@ def table(runs: list[RunResults], blocks: Sequence[tuple[int, int]], reference: 
                 cells.append("—")
                 continue
             means = stats[label][0]
-            spread = f" ± {np.std(means, ddof=1):.0f}" if len(means) > 1 else ""
-            cells.append(f"{np.mean(means):.0f}{spread}")
+            width = np.std(means, ddof=1) if len(means) > 1 else float("nan")
+            if spread == "se":
+                width /= np.sqrt(len(means))
+            cells.append(f"{np.mean(means):.0f}" + (f" ± {width:.0f}" if len(means) > 1 else ""))
         cells.append(
             " / ".join(
                 "—" if stats[lb] is None or np.isnan(stats[lb][1]) else f"{stats[lb][1]:.0%}"
@@ -122,9 +138,15 @@ def main(argv: Sequence[str] | None = None) -> None:
         metavar="KEY",
         help="also group by this key of each run's config.yaml (repeatable), e.g. algo.sac.tau",
     )
+    parser.add_argument(
+        "--spread",
+        choices=sorted(SPREADS),
+        default="se",
+        help='what "±" is: se, the standard error of the seed mean (default), or std',
+    )
     args = parser.parse_args(argv)
     runs, notes = label_by(load_runs(args.roots), args.by)
-    print(table(runs, args.blocks, args.reference))
+    print(table(runs, args.blocks, args.reference, args.spread))
     for note in notes:
         print(f"note: {note}")
 

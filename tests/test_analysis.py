@@ -836,12 +836,15 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
         write_run(
             tmp_path / name, returns, seed=int(name[1]), lengths=acrobot_lengths(returns), **kind
         )
-    text = module.table(load_runs([tmp_path]), [(1, 2), (3, 4)], "OSCAR (λ = 1)")
+    text = module.table(load_runs([tmp_path]), [(1, 2), (3, 4)], "OSCAR (λ = 1)", "std")
     lines = text.split("\n")
     assert lines[0] == (
-        "| episodes | OSCAR (λ = 1) | SAC | goal rate OSCAR (λ = 1) / SAC "
+        "| episodes (mean ± std over seeds) | OSCAR (λ = 1) | SAC | goal rate OSCAR (λ = 1) / SAC "
         "| P(OSCAR (λ = 1) > SAC) |"
     )
+    by_default = module.table(load_runs([tmp_path]), [(1, 2)], "OSCAR (λ = 1)").split("\n")
+    assert by_default[0].startswith("| episodes (mean ± s.e. over seeds) |")
+    assert by_default[2].startswith("| 1–2 | -425 ± 25 | -500 ± 0 |")  # std 35 / sqrt(2 seeds)
     # block 1-2: OSCAR seeds -400 and -450 (std 35), 2 of 4 goals; SAC -499.5 and -500, 1 of 4
     assert lines[2] == "| 1–2 | -425 ± 35 | -500 ± 0 | 50% / 25% | 1.00 [1.00, 1.00] |"
     # block 3-4: SAC's seed 1 did not run episode 4, so SAC has no block mean
@@ -851,7 +854,9 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
     # Swing-up has no goal: its goal rate is "—", not 0 %
     write_run(tmp_path / "swing", [10.0, 20.0], env="swingup", seed=0)
     write_run(tmp_path / "swing1", [30.0, 40.0], env="swingup", seed=1)
-    swing = module.table(load_runs([tmp_path / "swing", tmp_path / "swing1"]), [(1, 2)], None)
+    swing = module.table(
+        load_runs([tmp_path / "swing", tmp_path / "swing1"]), [(1, 2)], None, "std"
+    )
     # seed means 15 and 35
     assert swing.split("\n")[2] == "| 1–2 | 25 ± 14 | — |"
     with pytest.raises(ValueError, match=r"runs of several envs \['acrobot', 'swingup'\]"):
