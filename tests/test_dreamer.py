@@ -1,6 +1,7 @@
 """DreamerV3 assembled from TorchRL's V3 components (``torchrl_oscar.agents.dreamer``): the
-reference's values reach every object, the actor head's bounds, the world model learning real
-MountainCar and Acrobot data, every loss moving its parameters, and an exact resume."""
+reference's values reach every object, the actor head's bounds, acting in the env's own bounds
+(Pendulum's ±2), the world model learning real MountainCar and Acrobot data, every loss moving
+its parameters, and an exact resume."""
 
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ from torchrl_oscar.envs import make_env
 from torchrl_oscar.results import read_run
 from torchrl_oscar.training import ConfigError, compose, run, validate
 from torchrl_oscar.training.checkpointing import latest_checkpoint
+from torchrl_oscar.training.systems import make_real_envs
 
 #: small networks with a learning rate that shows learning within tens of updates
 SMALL = dict(deter=32, hidden=16, stoch=8, classes=4, lr=3e-3, warmup=0)
@@ -142,6 +144,59 @@ def test_acting_carries_the_filtered_latent_and_clips_the_action_in_the_env() ->
             data[:1].select("observation", "state", "belief", "previous_action", "is_init")
         )
     assert td["action"].abs().max() < 1  # the mode is tanh(mean)
+
+
+def _pendulum_torque(data: TensorDict) -> torch.Tensor:
+    """The torque gymnasium's Pendulum-v1 applied at each step, read back from its dynamics
+    (``θ̇' = θ̇ + (3g/2l · sin θ + 3/ml² · u) dt``, g = 10, m = l = 1, dt = 0.05): what the env
+    received, not what the policy wrote. Steps at the speed limit (|θ̇'| = 8) are dropped."""
+    obs, nxt = data["observation"].double(), data["next", "observation"].double()
+    torque = ((nxt[:, 2] - obs[:, 2]) / 0.05 - 15.0 * obs[:, 1]) / 3.0
+    return torque[nxt[:, 2].abs() < 8.0 - 1e-4]
+
+
+def test_dreamer_acts_in_the_envs_own_bounds_on_pendulums_two_newton_metres() -> None:
+    """Through the loop's own env path (``make_real_envs`` + ``env_transforms``), Pendulum gets
+    torques in its full [-2, 2]: twice the clipped, sampled action (the agent's [-1, 1] box),
+    for the acting policy, its mode and the warm-up's random actions."""
+    cfg = compose(["env=pendulum", "algo=dreamerv3", "env.max_steps=100"])
+    env, _ = make_real_envs(cfg)
+    agent = make_dreamer_v3(3, 1, DreamerV3Settings(**SMALL))
+    env.append_transform(agent.env_transforms())
+    assert env.action_spec.space.low.tolist() == [-1.0]  # the agent's box ...
+    assert env.action_spec.space.high.tolist() == [1.0]
+    torch.manual_seed(0)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        acting = env.rollout(100, agent.policy, break_when_any_done=False)
+        warmup = env.rollout(100, None, break_when_any_done=False)  # uniform on the spec
+    for data in (acting, warmup):
+        torque = _pendulum_torque(data)
+        assert torque.numel() > 50
+        assert torque.abs().max() <= 2.0 + 1e-3  # ... scaled onto the env's ±2
+        assert torque.abs().max() > 1.5  # beyond the [-1, 1] of a clip alone
+        inside = data["next", "observation"][:, 2].abs() < 8.0 - 1e-4
+        expected = 2.0 * data["action"][inside, 0].clamp(-1.0, 1.0).double()
+        torch.testing.assert_close(torque, expected, rtol=0, atol=2e-3)
+    assert acting["action"].abs().max() > 1  # the replay keeps the unclipped, unscaled sample
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        agent.actor[0].module.mean.bias.fill_(50.0)  # a saturated mode: tanh(50) = 1
+        mode = env.rollout(20, agent.policy, break_when_any_done=False)
+    torch.testing.assert_close(mode["action"], torch.ones(20, 1))
+    torque = _pendulum_torque(mode)
+    torch.testing.assert_close(torque, torch.full_like(torque, 2.0), rtol=0, atol=2e-3)
+
+
+def test_an_env_without_action_bounds_is_refused_at_its_first_spec_read() -> None:
+    """DreamerV3's bounded-normal actor needs bounds to scale to: TorchRL's ActionScaling
+    refuses an unbounded action spec before any step is taken."""
+    from torchrl.data import Unbounded
+    from torchrl.testing.mocking_classes import ContinuousActionVecMockEnv
+
+    agent = make_dreamer_v3(7, 1, DreamerV3Settings(**SMALL))
+    env = TransformedEnv(ContinuousActionVecMockEnv(action_spec=Unbounded((7,))))
+    env.append_transform(agent.env_transforms())
+    with pytest.raises(RuntimeError, match="ActionScaling cannot be used with an Unbounded"):
+        env.rollout(2, agent.policy)
 
 
 @pytest.mark.integration

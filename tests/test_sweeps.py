@@ -1,5 +1,6 @@
-"""Experiment sweeps end to end: the per-figure configs, real tiny multiruns with the joblib and
-Ray launchers (then resumed), the Slurm launcher's config, and ``oscar-plot`` on their results."""
+"""Experiment sweeps end to end: the per-figure configs, real tiny multiruns with the joblib
+launcher (then resumed), and ``oscar-plot`` on their results. The Ray and Slurm launchers are
+in ``tests/test_cluster.py``."""
 
 from __future__ import annotations
 
@@ -11,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra.utils import instantiate
 from PIL import Image
 from training_utils import TINY, TINY_MODEL
 
@@ -182,45 +182,6 @@ def test_rerunning_a_sweep_with_more_episodes_continues_every_job(curves_sweep, 
         assert (job / "config_resumed.yaml").exists()
     _, after = read_run(sweep / "sac_seed1")
     assert after[:2] == before  # the finished episodes are kept, not rerun
-
-
-@pytest.mark.integration
-def test_ray_launcher_runs_a_two_job_sweep_on_a_local_ray_instance(tmp_path) -> None:
-    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
-    sweep = tmp_path / "ray"
-    _sweep(
-        "fig2a_mountaincar_curves",
-        sweep,
-        "hydra/launcher=ray_cluster",
-        "hydra.launcher.ray.init.address=null",  # a local instance instead of a cluster
-        "++hydra.launcher.ray.init.num_cpus=2",
-        "++hydra.launcher.ray.init.include_dashboard=false",
-        "algo=sac",
-        "seed=0,1",
-    )
-    for seed in (0, 1):
-        meta, rows = read_run(sweep / f"sac_seed{seed}")
-        assert meta.seed == seed and len(rows) == 2
-
-
-def test_slurm_launcher_config_composes_and_instantiates() -> None:
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    cfg = compose(["+experiment=fig2a_mountaincar_curves", "hydra/launcher=slurm", "threads=2"])
-    launcher_cfg = cfg.hydra.launcher
-    assert launcher_cfg._target_.endswith("SlurmLauncher")
-    assert launcher_cfg.cpus_per_task == 2  # follows the run's torch threads
-    assert launcher_cfg.max_num_timeout > 0  # requeued jobs resume from their checkpoint
-    launcher = instantiate(launcher_cfg)
-    assert type(launcher).__name__ == "SlurmLauncher"
-    assert launcher.params["cpus_per_task"] == 2
-
-
-def test_ray_cluster_config_reads_the_cluster_address(monkeypatch) -> None:
-    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
-    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")
-    cfg = compose(["+experiment=fig1b_acrobot_curves", "hydra/launcher=ray_cluster"])
-    assert cfg.hydra.launcher.ray.init.address == "10.0.0.1:6379"
-    assert cfg.hydra.launcher.ray.remote.num_cpus == cfg.threads
 
 
 @pytest.mark.integration

@@ -19,6 +19,11 @@ Discounting: the continuation head learns ``(1 − terminated)·(1 − 1/horizon
 horizon 333), and the λ-return multiplies by the predicted continuation, so the value
 estimator's own γ is 1 (no second discount).
 
+Action bounds: the agent acts in ``[-1, 1]^action_dim`` (its actor, replay and imagination
+env), as the reference does; :meth:`DreamerV3Agent.env_transforms` maps that box onto the real
+env's own bounds with TorchRL's :class:`~torchrl.envs.transforms.ActionScaling` (Pendulum's ±2
+torque is reached; on a ``[-1, 1]`` env the map is the identity, bit for bit).
+
 Known and accepted: TorchRL's rollout zeroes the carry on an episode's first row and filters the
 second observation from it, so in training an episode's first observation is not encoded (the
 acting filter does encode it); this touches one step per episode.
@@ -46,7 +51,7 @@ from torchrl.data import (
     TensorDictReplayBuffer,
     Unbounded,
 )
-from torchrl.envs import ClipTransform, Compose, InitTracker, TensorDictPrimer
+from torchrl.envs import ActionScaling, ClipTransform, Compose, InitTracker, TensorDictPrimer
 from torchrl.envs.model_based import DreamerEnv
 from torchrl.modules import (
     DreamerV3MLP,
@@ -189,7 +194,7 @@ class BoundedNormalHead(nn.Module):
 
     Both output layers start at 1 % of DreamerV3's initialisation (``outscale`` 0.01), so the
     first policy is nearly ``N(0, σ≈0.89)`` everywhere. Samples may leave ``[-1, 1]``; the env
-    clips them (:meth:`DreamerV3Agent.env_transforms`).
+    clips them and scales them onto its own bounds (:meth:`DreamerV3Agent.env_transforms`).
 
     Examples:
         >>> head = BoundedNormalHead(in_features=8, action_dim=1, hidden=16, depth=2)
@@ -233,7 +238,8 @@ class DreamerV3Agent:
 
     Attributes:
         settings: what it was built with.
-        obs_dim, action_dim: the sizes of the observation and of the action in ``[-1, 1]``.
+        obs_dim, action_dim: the sizes of the observation and of the action; the agent acts in
+            ``[-1, 1]^action_dim``, which :meth:`env_transforms` maps onto the env's bounds.
         world_model: training-time model on ``[B, T]`` replay sequences: symlog → encoder →
             RSSM rollout (posterior and prior) → decoder, reward and continuation heads.
         actor: ``(belief, state) → action`` (bounded normal), used in imagination and acting.
@@ -264,9 +270,29 @@ class DreamerV3Agent:
 
     def env_transforms(self) -> Compose:
         """What a real env needs before this agent acts in it: ``is_init`` (episode starts),
-        the zero carry at every reset, and clipping of the bounded-normal actions to
-        ``[-1, 1]`` (the replay keeps the sampled action)."""
+        the zero carry at every reset, and the action path: the bounded-normal sample is
+        clipped to ``[-1, 1]``, then :class:`~torchrl.envs.transforms.ActionScaling` maps it
+        affinely onto the env's own ``[low, high]`` (read from the env's action spec when the
+        transform is attached; the env then advertises ``[-1, 1]``, so its random actions are
+        drawn there too). The replay keeps the sampled, unscaled action: the world model and
+        the actor live in ``[-1, 1]`` whatever the env's units.
+
+        Raises (when attached, from TorchRL): ``RuntimeError`` for an env whose action spec is
+        not finitely bounded; DreamerV3's bounded-normal actor needs bounds to scale to.
+
+        Examples:
+            >>> from torchrl_oscar.envs import make_gym_env
+            >>> agent = make_dreamer_v3(3, 1, DreamerV3Settings(deter=16, hidden=8, stoch=4))
+            >>> env = make_gym_env("Pendulum-v1", seed=0, max_steps=5)  # torque in [-2, 2]
+            >>> env = env.append_transform(agent.env_transforms())
+            >>> env.action_spec.space.low, env.action_spec.space.high  # what the agent sees
+            (tensor([-1.]), tensor([1.]))
+            >>> [t for t in env.transform if isinstance(t, ActionScaling)][0].denormalize(
+            ...     torch.tensor([-1.0, 0.5, 1.0]))  # what the env receives
+            tensor([-2.,  1.,  2.])
+        """
         s = self.settings
+        # Compose applies inverse transforms last to first: clip, then scale to the env's box
         return Compose(
             InitTracker(),
             TensorDictPrimer(
@@ -277,6 +303,7 @@ class DreamerV3Agent:
                 previous_action=Unbounded(self.action_dim),
                 expand_specs=True,
             ),
+            ActionScaling(in_keys_inv=["action"]),
             ClipTransform(in_keys_inv=["action"], low=-1.0, high=1.0),
         )
 
@@ -317,8 +344,10 @@ def make_dreamer_v3(
     device: torch.device | str = "cpu",
 ) -> DreamerV3Agent:
     """Build a DreamerV3 agent for ``obs_dim``-dimensional observations (key ``"observation"``)
-    and actions in ``[-1, 1]^action_dim``, its networks and imagination env on ``device`` (the
-    real env may stay on the CPU: roll it out with ``auto_cast_to_device=True``).
+    and ``action_dim``-dimensional actions, acting in ``[-1, 1]^action_dim`` (a real env's own
+    bounds are reached through :meth:`DreamerV3Agent.env_transforms`), its networks and
+    imagination env on ``device`` (the real env may stay on the CPU: roll it out with
+    ``auto_cast_to_device=True``).
 
     Examples:
         >>> agent = make_dreamer_v3(2, 1, DreamerV3Settings(deter=16, hidden=8, stoch=4))

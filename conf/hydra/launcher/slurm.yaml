@@ -3,7 +3,9 @@
 #   oscar-train +experiment=fig2a_mountaincar_curves hydra/launcher=slurm \
 #     hydra.launcher.partition=cpu hydra.launcher.timeout_min=600
 # A job that hits its time limit is requeued (max_num_timeout) and, with the experiments'
-# resume=auto, continues from its last checkpoint.
+# resume=auto, continues from its last checkpoint; so does one requeued or pre-empted (SIGTERM:
+# the episode finishes and is checkpointed). docs/cluster.md says what happens when, and
+# scripts/local_slurm.sh starts a single-node Slurm on this machine to try it.
 defaults:
   - submitit_slurm
   - _self_
