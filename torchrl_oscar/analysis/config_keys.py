@@ -31,6 +31,7 @@ __all__ = [
     "RENAMED_KEYS",
     "ConfigValue",
     "config_values",
+    "differing_keys",
     "label_by",
 ]
 
@@ -154,7 +155,7 @@ def config_values(run_dir: Path | str, keys: Sequence[str]) -> list[ConfigValue]
     return result
 
 
-def _differing_keys(run_dirs: Sequence[Path]) -> list[str]:
+def differing_keys(run_dirs: Sequence[Path]) -> list[str]:
     """The config keys (``run_dir`` aside) whose values differ between the runs' config.yaml;
     ``[]`` if a run has none."""
     try:

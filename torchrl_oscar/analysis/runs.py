@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_oscar.analysis.config_keys import CONFIG_FILE, _differing_keys
+from torchrl_oscar.analysis.config_keys import CONFIG_FILE, differing_keys
 from torchrl_oscar.analysis.labels import ALGO_LABELS
 from torchrl_oscar.results import METADATA_FILE, RESULTS_FILE, RunMetadata, read_run
 
@@ -276,7 +276,7 @@ def group_runs(runs: Iterable[RunResults]) -> dict[GroupKey, list[RunResults]]:
             hint = ""
             differing = sorted(
                 set().union(
-                    *(_differing_keys([r.path for r in twins if r.seed == s]) for s in duplicated)
+                    *(differing_keys([r.path for r in twins if r.seed == s]) for s in duplicated)
                 )
             )
             if differing:
