@@ -15,5 +15,5 @@ algo:
     # The real car stops at the left wall (x = -1.2) and its speed is clipped to 0.07; with the
     # same clipping in imagination a pumping trajectory can reach the goal. With Table 1 read
     # literally (clamp_physics=false) every such trajectory ends at the wall and OSCAR settles
-    # on the zero action (see CHANGELOG / the issue notes).
+    # on the zero action (CHANGELOG; docs/mountaincar.md).
     clamp_physics: true
