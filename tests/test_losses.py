@@ -57,6 +57,7 @@ def _imagined_group(loss: str, tmp_path):
     return group, batch, active
 
 
+@pytest.mark.integration  # builds real seed groups (envs, SINDy, ball) and trains
 @pytest.mark.parametrize("name", ["ddpg", "iql", "crossq"])
 def test_one_update_on_a_real_imagined_batch_changes_every_trainable_tensor(name, tmp_path) -> None:
     """DDPG's critic, IQL's value net and CrossQ's critics (no targets) are trained: after one
@@ -72,6 +73,7 @@ def test_one_update_on_a_real_imagined_batch_changes_every_trainable_tensor(name
     assert learner.q_values(0, batch[0]).shape == (batch.shape[1],)
 
 
+@pytest.mark.integration  # builds a real seed group per loss
 def test_every_loss_of_the_config_group_trains_all_its_parameter_groups(tmp_path) -> None:
     """Each ``algo/loss`` option builds its TorchRL loss with one optimiser per parameter
     group, and the run's config names the loss class."""

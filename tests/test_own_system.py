@@ -135,6 +135,7 @@ def test_the_example_trains_oscar_on_a_system_outside_the_package_from_any_folde
     assert last_fit[-1].startswith("v' = ") and "x^2 v" in last_fit[-1]
 
 
+@pytest.mark.integration  # trains
 @pytest.mark.parametrize("algo", ["sac", "sindy_sac"])
 def test_any_algorithm_runs_on_an_own_system_without_a_preset_file(
     algo, monkeypatch, tmp_path
