@@ -3,8 +3,8 @@
 
 The repository keeps them in its top-level ``conf/``; the wheel ships that folder as
 ``torchrl_oscar/conf`` (pyproject's hatch ``sources`` mapping). A source checkout or an
-editable install reads the top-level folder itself. Both ``oscar-train`` (``conf/config.yaml``) and the DPCBE
-entry (``conf/dpcbe.yaml``) compose from here.
+editable install reads the top-level folder itself. Both ``oscar-train``
+(``conf/config.yaml``) and the DPCBE entry (``conf/dpcbe.yaml``) compose from here.
 """
 
 from __future__ import annotations

@@ -24,8 +24,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-
-from torchrl_oscar.config_files import CONF_DIR
 from torchrl.objectives import CrossQLoss, REDQLoss
 from torchrl.trainers.algorithms.configs.objectives import (
     DDPGLossConfig,
@@ -34,6 +32,8 @@ from torchrl.trainers.algorithms.configs.objectives import (
     SACLossConfig,
     TD3LossConfig,
 )
+
+from torchrl_oscar.config_files import CONF_DIR
 
 __all__ = [
     "LOSS_CONFIGS",
