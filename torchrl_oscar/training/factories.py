@@ -254,12 +254,14 @@ def make_loss_learner(cfg: DictConfig, networks: Mapping[str, torch.nn.Module]) 
     updater = None
     if node.get("target_updater") is not None:
         updater = instantiate(node.target_updater)(loss)
-    optimizer = instantiate(node.optimizer) if node.get("optimizer") is not None else None
+    optimizer = torch.optim.Adam  # loss_optimizers' own default, where the node names none
+    if node.get("optimizer") is not None:
+        optimizer = instantiate(node.optimizer)
     lr = OmegaConf.to_container(node.lr, resolve=True)
     every = node.get("every")
     return LossLearner(
         loss,
-        loss_optimizers(loss, lr, optimizer) if optimizer else loss_optimizers(loss, lr),
+        loss_optimizers(loss, lr, optimizer),
         policy=policy,
         target_updater=updater,
         every=OmegaConf.to_container(every, resolve=True) if every is not None else {},
