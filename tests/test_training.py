@@ -21,7 +21,6 @@ from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint
 from torchrl.data import ListStorage, ReplayBuffer
 from torchrl.envs import ExplorationType, set_exploration_type
-from torchrl.envs.transforms import RewardScaling
 from training_utils import tiny, train_cli, wait_for_rows, wandb_record
 
 from torchrl_oscar.envs.imagination import NEAR_GOAL, Imagination, RealRows, imagined_step_means
@@ -302,8 +301,6 @@ def test_replay_buffer_rows_restore_a_wrapped_buffer_that_samples_like_the_saved
 def test_replay_buffer_rows_refuse_a_buffer_they_cannot_restore_exactly() -> None:
     with pytest.raises(TypeError, match="TensorStorage, got ListStorage"):
         ReplayBufferRows(ReplayBuffer(storage=ListStorage(4)))
-    with pytest.raises(TypeError, match="transforms"):
-        ReplayBufferRows(make_replay_buffer(4).append_transform(RewardScaling(0.0, 2.0)))
 
 
 def _as_checkpoint_before_buffer_rows(path: Path, capacities: dict[str, int]) -> None:

@@ -131,6 +131,7 @@ def sample_gaussian_rows(
     scale: torch.Tensor,
     *,
     generator: torch.Generator | None = None,
+    deviation_dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
     """Draw ``W`` with rows ``W_i ~ N(mean_i, scale · A⁻¹)`` where ``A = L Lᵀ``.
 
@@ -144,6 +145,10 @@ def sample_gaussian_rows(
             (see :func:`inverse_lower_factor`).
         scale: ``[n]`` non-negative variance multipliers, one per sample.
         generator: optional torch generator for reproducibility.
+        deviation_dtype: round each draw's deviation ``W - mean`` to this dtype (e.g.
+            ``torch.float16``) before adding the mean, so ``W - mean`` is exactly what a
+            compact store keeps (:class:`~torchrl_oscar.envs.CompactModels`); ``None``: no
+            rounding.
 
     Returns:
         ``[n, p, d]`` samples.
@@ -152,4 +157,7 @@ def sample_gaussian_rows(
     p, d = mean.shape
     z = torch.randn(n, p, d, dtype=mean.dtype, device=mean.device, generator=generator)
     std = scale.sqrt().to(mean.dtype).view(n, 1, 1)
-    return mean + std * (z @ inverse_factor)
+    deviation = std * (z @ inverse_factor)
+    if deviation_dtype is not None:
+        deviation = deviation.to(deviation_dtype).to(mean.dtype)
+    return mean + deviation

@@ -1,6 +1,7 @@
 """Environments: the real benchmark envs (:func:`make_env`), the generic factories for any other
 gymnasium or dm_control system (:func:`make_gym_env`, :func:`make_dm_control_env`), the
-continuous Acrobot and OSCAR's imagined environment (:class:`OscarModelEnv`).
+continuous Acrobot, OSCAR's imagined environment (:class:`OscarModelEnv`) and the compact storage
+of its models in a replay buffer (:class:`CompactModels`).
 
 Importing this package registers ``torchrl_oscar/AcrobotContinuous-v0`` with gymnasium.
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 from torchrl_oscar.envs.acrobot_continuous import ENV_ID as ACROBOT_ENV_ID
 from torchrl_oscar.envs.acrobot_continuous import AcrobotContinuousEnv
+from torchrl_oscar.envs.compact_models import CompactModels
 from torchrl_oscar.envs.imagination import Imagination, RealRows
 from torchrl_oscar.envs.model_env import (
     OscarModelEnv,
@@ -26,6 +28,7 @@ __all__ = [
     "REAL_KEYS",
     "AcrobotContinuousEnv",
     "BallCenterTransform",
+    "CompactModels",
     "Imagination",
     "OscarModelEnv",
     "RealRows",

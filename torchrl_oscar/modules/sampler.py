@@ -13,11 +13,13 @@ from tensordict.utils import NestedKey
 from torchrl_oscar.linalg import sample_gaussian_rows
 from torchrl_oscar.modules.ball import ConfidenceBall
 
-__all__ = ["NULL_SPACES", "ModelSampler", "NullSpace", "SamplingMode"]
+__all__ = ["DEVIATION_DTYPES", "NULL_SPACES", "ModelSampler", "NullSpace", "SamplingMode"]
 
 SamplingMode = Literal["thompson", "fixed", "center"]
 NullSpace = Literal["keep", "drop"]
 NULL_SPACES: tuple[str, ...] = ("keep", "drop")
+#: the compact dtypes a draw's deviation from the centre can be rounded to (by name)
+DEVIATION_DTYPES: dict[str, torch.dtype] = {"float16": torch.float16, "bfloat16": torch.bfloat16}
 
 
 class ModelSampler(TensorDictModuleBase):
@@ -43,6 +45,11 @@ class ModelSampler(TensorDictModuleBase):
         out_key: where :meth:`forward` writes ``W`` (shape ``[*batch, p_S, d]``).
         dtype: dtype of the draws; the centre and the factor are computed in float64 by
             the ball and only cast, so float32 sampling stays accurate at cond ~1e9.
+        deviation_dtype: ``None`` (the default), or ``"float16"`` / ``"bfloat16"``: each
+            draw's deviation ``W - Ŵ`` is rounded to that dtype before ``Ŵ`` is added, so a
+            replay buffer can store it there and re-create ``W`` from ``Ŵ`` exactly
+            (:class:`~torchrl_oscar.envs.CompactModels`; float16 rounds the deviation by at
+            most 2⁻¹¹ of itself). The centre itself is never rounded.
         seed: seed of the sampler's generator (default: drawn from torch's global RNG, so
             ``torch.manual_seed`` reproduces the draws too).
 
@@ -62,6 +69,7 @@ class ModelSampler(TensorDictModuleBase):
         null_space: NullSpace = "keep",
         out_key: NestedKey = "W",
         dtype: torch.dtype = torch.float32,
+        deviation_dtype: str | torch.dtype | None = None,
         seed: int | None = None,
     ) -> None:
         super().__init__()
@@ -80,6 +88,7 @@ class ModelSampler(TensorDictModuleBase):
         self.mode: SamplingMode = mode
         self.null_space: NullSpace = null_space
         self.dtype = dtype
+        self.deviation_dtype = _deviation_dtype(deviation_dtype)
         self.in_keys = []
         self.out_keys = [out_key]
         self._cast: tuple[tuple, torch.Tensor, torch.Tensor] | None = None
@@ -119,6 +128,11 @@ class ModelSampler(TensorDictModuleBase):
             self._cast = (key, self.ball.center.to(self.dtype), factor.to(self.dtype))
         return self._cast[1], self._cast[2]
 
+    def current_center(self) -> torch.Tensor:
+        """The centre ``Ŵ`` (in ``dtype``) that draws made now are made around: what a compact
+        store subtracts from them."""
+        return self._center_and_inverse_factor()[0]
+
     def sample(self, n: int) -> torch.Tensor:
         """``n`` models, ``[n, p_S, d]`` in ``dtype``."""
         if int(n) < 1:
@@ -127,14 +141,33 @@ class ModelSampler(TensorDictModuleBase):
         if self.mode == "center" or self.scale == 0.0:
             return center.unsqueeze(0).expand(int(n), -1, -1).clone()
         scales = self.sample_scales(int(n))
-        return sample_gaussian_rows(center, inverse_factor, scales, generator=self.generator)
+        return sample_gaussian_rows(
+            center,
+            inverse_factor,
+            scales,
+            generator=self.generator,
+            deviation_dtype=self.deviation_dtype,
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write one fresh model per element of the tensordict's batch under ``out_key``."""
         return _write_models(self, tensordict, self.out_keys[0])
 
     def extra_repr(self) -> str:
-        return f"scale={self.scale}, mode={self.mode!r}, null_space={self.null_space!r}"
+        text = f"scale={self.scale}, mode={self.mode!r}, null_space={self.null_space!r}"
+        if self.deviation_dtype is not None:
+            text += f", deviation_dtype={self.deviation_dtype}"
+        return text
+
+
+def _deviation_dtype(value: str | torch.dtype | None) -> torch.dtype | None:
+    if value is None or value in DEVIATION_DTYPES.values():
+        return value
+    if isinstance(value, str) and value in DEVIATION_DTYPES:
+        return DEVIATION_DTYPES[value]
+    raise ValueError(
+        f"deviation_dtype must be None or one of {sorted(DEVIATION_DTYPES)}, got {value!r}"
+    )
 
 
 def _write_models(sampler: ModelSampler, tensordict: TensorDictBase, key: NestedKey):

@@ -19,7 +19,7 @@ from torchrl_oscar.agents.sac import PRECISIONS
 from torchrl_oscar.config_files import CONF_DIR
 from torchrl_oscar.envs.model_env import ON_LIMITS
 from torchrl_oscar.envs.noise import NoiseConfig, NoiseConfigError
-from torchrl_oscar.modules.sampler import NULL_SPACES
+from torchrl_oscar.modules.sampler import DEVIATION_DTYPES, NULL_SPACES
 from torchrl_oscar.training.errors import ConfigError
 from torchrl_oscar.training.loss_configs import register_loss_configs
 from torchrl_oscar.training.systems import check_target, episode_steps, make_task
@@ -225,6 +225,10 @@ def _check_sac_family(cfg: DictConfig, kind: str) -> None:
             null_space = OmegaConf.select(cfg, "algo.sampler.null_space", default="keep")
             if null_space not in NULL_SPACES:
                 _fail("algo.sampler.null_space", null_space, f"allowed: {', '.join(NULL_SPACES)}")
+            deviation = OmegaConf.select(cfg, "algo.sampler.deviation_dtype", default=None)
+            if deviation is not None and deviation not in DEVIATION_DTYPES:
+                allowed = f"allowed: null, {', '.join(DEVIATION_DTYPES)}"
+                _fail("algo.sampler.deviation_dtype", deviation, allowed)
         elif OmegaConf.select(cfg, "algo.ball.scale") is not None:
             _fail("algo.ball.scale", cfg.algo.ball.scale, f"algo {cfg.algo.name} samples no models")
         fixed, per_step = cfg.algo.imagined_steps, cfg.algo.imagined_steps_per_real_step

@@ -24,7 +24,12 @@ from torchrl_oscar.agents import (
     loss_optimizers,
     with_in_keys,
 )
-from torchrl_oscar.envs import BallCenterTransform, OscarModelEnv, ReplayBufferStartStates
+from torchrl_oscar.envs import (
+    BallCenterTransform,
+    CompactModels,
+    OscarModelEnv,
+    ReplayBufferStartStates,
+)
 from torchrl_oscar.envs.replay import REAL_KEYS
 from torchrl_oscar.library import FeatureLibrary
 from torchrl_oscar.modules import ConfidenceBall, ModelSampler, SINDyBallLearner, SINDyDynamics
@@ -299,6 +304,8 @@ def _seed_parts(cfg: DictConfig, task: Task) -> dict:
         sampler = instantiate(algo.sampler)(ball, scale=scale, seed=cfg.seed + 1)
         if algo.get("imagined_buffer_size", 0):  # SINDy-SAC; OSCAR only when asked
             imagined = make_replay_buffer(algo.imagined_buffer_size, device=device)
+            if algo.model_in_state and sampler.deviation_dtype is not None:
+                imagined = imagined.append_transform(CompactModels(sampler))  # W as Ŵ + δ
     if algo.model_in_state:
         env = env.append_transform(BallCenterTransform(ball))
         eval_env = eval_env.append_transform(BallCenterTransform(ball))

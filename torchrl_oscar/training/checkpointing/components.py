@@ -152,11 +152,13 @@ class ReplayBufferRows:
     checkpoint), too big to keep anywhere but the machine that ran it. This state is the
     buffer's ``len(storage)`` rows in storage order with its writer's and sampler's states
     (cursor, write count), so a restored buffer holds the same rows at the same indices and
-    samples exactly as the saved one did.
+    samples exactly as the saved one did. Rows are saved as stored (past the buffer's
+    inverse transforms, e.g. :class:`~torchrl_oscar.envs.CompactModels`' compact models) with
+    the transforms' own state, and written back to the storage as they are.
 
     Raises:
         TypeError: a buffer this cannot restore exactly (not a tensor storage with a
-            round-robin writer, or with transforms, whose state it does not hold).
+            round-robin writer).
     """
 
     def __init__(self, buffer: ReplayBuffer) -> None:
@@ -168,23 +170,27 @@ class ReplayBufferRows:
             raise TypeError(
                 f"ReplayBufferRows needs a RoundRobinWriter, got {type(buffer.writer).__name__}"
             )
-        if len(buffer.transform):
-            raise TypeError("ReplayBufferRows does not save a buffer's transforms; it has some")
         self.buffer = buffer
 
     def state_dict(self) -> dict[str, Any]:
         storage = self.buffer.storage
-        return {
+        state = {
             "length": len(storage),
             "rows": storage[: len(storage)].to_dict(),
             "writer": self.buffer.writer.state_dict(),
             "sampler": self.buffer.sampler.state_dict(),
         }
+        if len(self.buffer.transform):
+            state["transform"] = self.buffer.transform.state_dict()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         rows = TensorDict(state["rows"], batch_size=[state["length"]])
         self.buffer.empty()
-        self.buffer.extend(rows)  # into an empty buffer: storage indices 0 .. n - 1, in order
+        if "transform" in state:
+            self.buffer.transform.load_state_dict(state["transform"])
+        # the rows as stored, past the transforms: storage indices 0 .. n - 1, in order
+        self.buffer.sampler.extend(self.buffer.writer.extend(rows))
         self.buffer.writer.load_state_dict(state["writer"])
         self.buffer.sampler.load_state_dict(state["sampler"])
 
