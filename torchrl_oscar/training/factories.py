@@ -158,12 +158,7 @@ def make_seed_group(cfgs: Sequence[DictConfig], task: Task) -> SeedGroup:
         parts.append(_seed_parts(cfg, task))
     cfg = cfgs[0]
     algo = cfg.algo
-    learner = make_learner(
-        cfgs,
-        [p["actor"] for p in parts],
-        [p["critic"] for p in parts],
-        [p["networks"] for p in parts],
-    )
+    learner = make_learner(cfgs, [p["networks"] for p in parts])
     if not stacked_sac(cfg):  # the policies the loss learners act with (TD3: with noise)
         for k, p in enumerate(parts):
             p["policy"] = learner.seed(k).policy(_acting_keys(cfg))
@@ -208,28 +203,22 @@ def make_seed_group(cfgs: Sequence[DictConfig], task: Task) -> SeedGroup:
 
 
 def make_learner(
-    cfgs: Sequence[DictConfig],
-    actors: Sequence[torch.nn.Module],
-    critics: Sequence[torch.nn.Module],
-    networks: Sequence[Mapping[str, torch.nn.Module]] | None = None,
+    cfgs: Sequence[DictConfig], networks: Sequence[Mapping[str, torch.nn.Module]]
 ) -> Learner:
-    """The K seeds' learner: the stacked :class:`SACLearner` for ``algo/loss=sac`` (the fast
-    path, ``algo.loss.stacked``), else one :func:`make_loss_learner` per seed, given each
-    seed's networks by the loss's keyword (``networks[k]``; default: actor and Q critic)."""
+    """The K seeds' learner, given each seed's networks by the loss's keyword
+    (``networks[k]``, e.g. ``actor_network`` and ``qvalue_network``): the stacked
+    :class:`SACLearner` for ``algo/loss=sac`` (the fast path, ``algo.loss.stacked``), else
+    one :func:`make_loss_learner` per seed."""
     cfg = cfgs[0]
     if stacked_sac(cfg):
         return SACLearner(
-            actors,
-            critics,
+            [nets["actor_network"] for nets in networks],
+            [nets["qvalue_network"] for nets in networks],
             precision=str(cfg.get("precision", "fp32")),
             seeds=[int(one.seed) for one in cfgs],
             compile=bool(cfg.get("compile", False)),
             **OmegaConf.to_container(cfg.algo.sac, resolve=True),
         )
-    if networks is None:
-        networks = [
-            {"actor_network": a, "qvalue_network": c} for a, c in zip(actors, critics, strict=True)
-        ]
     return PerSeedLearners(
         [make_loss_learner(one, nets) for one, nets in zip(cfgs, networks, strict=True)]
     )
