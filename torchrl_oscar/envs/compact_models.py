@@ -104,7 +104,9 @@ class CompactModels(Transform):
     # ------------------------------------------------------------------ sample
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         deviation = tensordict.get(DEVIATION_KEY)
-        table = self.centers.to(deviation.device)
+        table = self.centers
+        if table.device != deviation.device:  # e.g. restored on the CPU, sampled on a GPU
+            table = self._table = table.to(deviation.device)
         model = table[tensordict.get(CENTER_INDEX_KEY).long()] + deviation.to(table.dtype)
         out = tensordict.exclude(DEVIATION_KEY, CENTER_INDEX_KEY)
         out.set("W", model)
@@ -120,7 +122,8 @@ class CompactModels(Transform):
         if self._table is None:
             if not self._centers:
                 raise RuntimeError("CompactModels has stored no rows yet; nothing to re-create")
-            self._table = torch.stack(self._centers)
+            device = self._centers[-1].device  # the newest centre's (restored ones: CPU)
+            self._table = torch.stack([c.to(device) for c in self._centers])
         return self._table
 
     # ---------------------------------------------------------- checkpointing
