@@ -41,7 +41,7 @@ from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make
 
 CAPACITY, SEEDS, BATCH = 200_000, 10, 256
 REPLAY = [f"algo.imagined_buffer_size={CAPACITY}", f"+algo.batch_size={BATCH}"]
-COMPACT = ["algo.sampler.deviation_dtype=float16"]
+COMPACT = ["+algo.sampler.deviation_dtype=float16"]
 
 
 def _filled_buffers(run_dir: Path):

@@ -9,18 +9,19 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint
+from torchrl.envs.transforms import Compose
 from training_utils import tiny
 
 from torchrl_oscar import ConfidenceBall, ModelSampler
 from torchrl_oscar.envs import CompactModels, Imagination
 from torchrl_oscar.envs.compact_models import CENTER_INDEX_KEY, DEVIATION_KEY
 from torchrl_oscar.tasks import get_task
-from torchrl_oscar.training import ConfigError, compose, run
+from torchrl_oscar.training import ConfigError, compose, factories, run
 from torchrl_oscar.training.checkpointing import ReplayBufferRows, latest_checkpoint
 from torchrl_oscar.training.config import validate
 from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make_seed_group
 
-COMPACT = ("algo.imagined_buffer_size=500", "algo.sampler.deviation_dtype=float16")
+COMPACT = ("algo.imagined_buffer_size=500", "+algo.sampler.deviation_dtype=float16")
 
 
 @pytest.fixture
@@ -68,6 +69,18 @@ def test_a_sampler_refuses_a_deviation_dtype_it_cannot_store(ball) -> None:
         ModelSampler(ball, scale=0.1, deviation_dtype="float32")
     with pytest.raises(ValueError, match="deviation_dtype=None, so storing its models"):
         CompactModels(ModelSampler(ball, scale=0.1))
+    loose = ConfidenceBall(n_features=6, n_states=2, ridge=1e-12)  # no data: std 1e6 / entry
+    with pytest.raises(ValueError, match="exceeds torch.float16's range"):
+        ModelSampler(loose, scale=1.0, deviation_dtype="float16", seed=0).sample(4)
+    assert torch.isfinite(ModelSampler(loose, 1.0, deviation_dtype="bfloat16").sample(4)).all()
+
+
+def test_models_not_drawn_with_rounded_deviations_are_refused(ball) -> None:
+    rounding = ModelSampler(ball, scale=1.0, deviation_dtype="float16", seed=0)
+    buffer = make_replay_buffer(10).append_transform(CompactModels(rounding))
+    unrounded = ModelSampler(ball, scale=1.0, seed=0).sample(4)  # would be stored lossily
+    with pytest.raises(ValueError, match="cannot re-create these models exactly"):
+        buffer.extend(_rows(unrounded))
 
 
 @pytest.mark.parametrize("dtype", ["float16", "bfloat16"])
@@ -154,13 +167,42 @@ def test_imagined_acrobot_transitions_replay_with_the_models_that_made_them(tmp_
     assert whole.bytes() / compact_bytes > 3.5, (whole.bytes(), compact_bytes)
 
 
-def test_oscar_trains_from_a_compact_imagined_buffer_and_checkpoints_it(tmp_path) -> None:
-    summary = run(compose(tiny("oscar", "acrobot", tmp_path, *COMPACT)))
-    assert math.isfinite(summary.last_metrics["loss/qvalue"])
-    state = Checkpoint.read_component(latest_checkpoint(tmp_path), "imagined_buffer_rows")
+@pytest.mark.integration
+def test_training_from_compact_models_equals_training_from_the_same_models_stored_whole(
+    tmp_path, monkeypatch
+) -> None:
+    """Two seeds in one process, four episodes (three refits): storing the rounded models
+    compactly trains exactly as storing them whole, and resumes exactly."""
+    seeds, episodes = "seed=[0,3]", "episodes=4"
+    compact = run(
+        compose(tiny("oscar", "acrobot", tmp_path / "compact", seeds, episodes, *COMPACT))
+    )
+    split = tmp_path / "split"
+    run(compose(tiny("oscar", "acrobot", split, seeds, "episodes=2", *COMPACT)))
+    state = Checkpoint.read_component(latest_checkpoint(split / "seed0"), "imagined_buffer_rows")
     assert DEVIATION_KEY in state["rows"] and "W" not in state["rows"]
     assert state["transform"]["transforms.0._extra_state"]["centers"].shape[0] >= 1
+    resumed = run(
+        compose(tiny("oscar", "acrobot", split, seeds, episodes, *COMPACT, f"resume={split}"))
+    )
+    monkeypatch.setattr(factories, "CompactModels", lambda sampler: Compose())  # W stored whole
+    whole = run(compose(tiny("oscar", "acrobot", tmp_path / "whole", seeds, episodes, *COMPACT)))
+    for k in range(2):
+        assert compact[k].returns == whole[k].returns
+        assert compact[k].last_metrics["loss/qvalue"] == whole[k].last_metrics["loss/qvalue"]
+        assert compact[k].last_metrics["loss/actor"] == whole[k].last_metrics["loss/actor"]
+        assert resumed[k].returns == compact[k].returns[2:]
+        assert resumed[k].last_metrics["loss/qvalue"] == compact[k].last_metrics["loss/qvalue"]
+
+
+def test_rounding_without_a_compact_store_is_refused(tmp_path) -> None:
     with pytest.raises(ConfigError, match="algo.sampler.deviation_dtype='float32' is invalid"):
         validate(
-            compose(tiny("oscar", "acrobot", tmp_path, "algo.sampler.deviation_dtype=float32"))
+            compose(tiny("oscar", "acrobot", tmp_path, "+algo.sampler.deviation_dtype=float32"))
         )
+    for extra in ([], ["algo.model_in_state=false", "algo.imagined_buffer_size=500"]):
+        cfg = compose(
+            tiny("oscar", "acrobot", tmp_path, "+algo.sampler.deviation_dtype=float16", *extra)
+        )
+        with pytest.raises(ConfigError, match="it needs algo.model_in_state=true and algo.imag"):
+            validate(cfg)

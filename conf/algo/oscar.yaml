@@ -36,7 +36,6 @@ sampler:                   # the model sampler; called with (ball, scale, seed)
   _partial_: true
   mode: thompson
   null_space: keep         # keep | drop: no noise along directions no datum excites (docs/acrobot.md)
-  deviation_dtype: null    # float16 | bfloat16: round W - Ŵ to it, so an imagined buffer stores W in it
 model_env:
   resample: step           # fresh models every imagined step (the paper) or once per episode
   acting_model: true       # act on a different sampled model m' (Algorithm 2, lines 21-25)

@@ -47,7 +47,7 @@ RENAMED_KEYS: dict[str, tuple[str, dict[Any, Any]]] = {
 }
 #: config keys added since runs were made: ``key -> the value every run made before had``
 #: (``oscar-plot --by comparison`` groups the runs made before it as ``paper``)
-ADDED_KEYS: dict[str, Any] = {"comparison": "paper", "algo.sampler.deviation_dtype": None}
+ADDED_KEYS: dict[str, Any] = {"comparison": "paper"}
 
 
 def _read_config(run_dir: Path) -> dict[str, Any]:

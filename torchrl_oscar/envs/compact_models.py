@@ -47,7 +47,9 @@ class CompactModels(Transform):
 
     Raises:
         ValueError: ``sampler`` has no ``deviation_dtype``; on ``extend``, a transition
-            whose ``"W"`` and ``("next", "W")`` differ (one model per transition is stored).
+            whose ``"W"`` and ``("next", "W")`` differ (one model per transition is stored),
+            or a model the stored row would not re-create exactly (not drawn around the
+            sampler's current centre with a rounded deviation).
 
     Examples:
         >>> from torchrl_oscar import ConfidenceBall, ModelSampler
@@ -88,13 +90,20 @@ class CompactModels(Transform):
                 "CompactModels stores one model per transition, but this batch's 'W' and "
                 "('next', 'W') differ"
             )
-        center = self._current_center()
-        if not self._centers or not torch.equal(center, self._centers[-1]):
+        center = self._current_center().to(model.device)
+        if not self._centers or not torch.equal(center, self._centers[-1].to(center.device)):
             self._centers.append(center.detach().clone())  # a refit: a new phase's centre
             self._table = None
         index = len(self._centers) - 1
+        deviation = (model - center).to(self.deviation_dtype)
+        if not torch.equal(center + deviation.to(center.dtype), model):
+            raise ValueError(
+                "CompactModels cannot re-create these models exactly from the current ball "
+                f"centre and a {self.deviation_dtype} deviation: they were not drawn around it "
+                "by a sampler that rounds its deviations (ModelSampler(deviation_dtype=...))"
+            )
         out = tensordict.exclude(*_MODEL_KEYS)
-        out.set(DEVIATION_KEY, (model - center.to(model.device)).to(self.deviation_dtype))
+        out.set(DEVIATION_KEY, deviation)
         out.set(
             CENTER_INDEX_KEY,
             torch.full(tensordict.batch_size, index, dtype=torch.int32, device=model.device),

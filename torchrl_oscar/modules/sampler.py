@@ -48,8 +48,9 @@ class ModelSampler(TensorDictModuleBase):
         deviation_dtype: ``None`` (the default), or ``"float16"`` / ``"bfloat16"``: each
             draw's deviation ``W - Ŵ`` is rounded to that dtype before ``Ŵ`` is added, so a
             replay buffer can store it there and re-create ``W`` from ``Ŵ`` exactly
-            (:class:`~torchrl_oscar.envs.CompactModels`; float16 rounds the deviation by at
-            most 2⁻¹¹ of itself). The centre itself is never rounded.
+            (:class:`~torchrl_oscar.envs.CompactModels`; float16 rounds each entry by at
+            most 2⁻¹¹ of itself, or 3·10⁻⁸ below 6·10⁻⁵; bfloat16 by 2⁻⁸). The centre
+            itself is never rounded; a deviation beyond float16's range (6.5·10⁴) raises.
         seed: seed of the sampler's generator (default: drawn from torch's global RNG, so
             ``torch.manual_seed`` reproduces the draws too).
 
@@ -141,13 +142,20 @@ class ModelSampler(TensorDictModuleBase):
         if self.mode == "center" or self.scale == 0.0:
             return center.unsqueeze(0).expand(int(n), -1, -1).clone()
         scales = self.sample_scales(int(n))
-        return sample_gaussian_rows(
+        models = sample_gaussian_rows(
             center,
             inverse_factor,
             scales,
             generator=self.generator,
             deviation_dtype=self.deviation_dtype,
         )
+        if self.deviation_dtype is not None and not bool(torch.isfinite(models).all()):
+            raise ValueError(
+                f"a model's deviation from the ball centre exceeds {self.deviation_dtype}'s "
+                f"range (largest finite: {torch.finfo(self.deviation_dtype).max:.4g}); use "
+                "deviation_dtype='bfloat16' or None"
+            )
+        return models
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write one fresh model per element of the tensordict's batch under ``out_key``."""

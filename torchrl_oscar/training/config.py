@@ -229,6 +229,15 @@ def _check_sac_family(cfg: DictConfig, kind: str) -> None:
             if deviation is not None and deviation not in DEVIATION_DTYPES:
                 allowed = f"allowed: null, {', '.join(DEVIATION_DTYPES)}"
                 _fail("algo.sampler.deviation_dtype", deviation, allowed)
+            buffered = OmegaConf.select(cfg, "algo.imagined_buffer_size", default=0)
+            if deviation is not None and not (cfg.algo.model_in_state and buffered):
+                _fail(
+                    "algo.sampler.deviation_dtype",
+                    deviation,
+                    "rounds the models only so that an imagined replay buffer can store them "
+                    "compactly: it needs algo.model_in_state=true and algo.imagined_buffer_size"
+                    " > 0",
+                )
         elif OmegaConf.select(cfg, "algo.ball.scale") is not None:
             _fail("algo.ball.scale", cfg.algo.ball.scale, f"algo {cfg.algo.name} samples no models")
         fixed, per_step = cfg.algo.imagined_steps, cfg.algo.imagined_steps_per_real_step

@@ -31,7 +31,6 @@ ADDED_KEYS: dict[str, Any] = {
     "algo.model": lambda saved: MODEL_KINDS.get(saved.get("algo.name")),
     "algo.loss.name": "sac",
     "algo.loss.stacked": True,
-    "algo.sampler.deviation_dtype": None,
     "comparison": "paper",
     "env.task._target_": "torchrl_oscar.tasks.get_task",
     "env.task.name": lambda saved: saved.get("env.name"),
