@@ -65,7 +65,7 @@ class CompactModels(Transform):
         >>> _ = buffer.extend(rows)
         >>> buffer.storage[:3]["W_deviation"].dtype
         torch.float16
-        >>> bool(torch.equal(buffer.sample()["W"].sort(0).values, w.sort(0).values))
+        >>> bool(torch.equal(buffer[:3]["W"], w))  # indexing, as sampling, re-creates W
         True
     """
 
