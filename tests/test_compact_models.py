@@ -10,7 +10,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint
 from torchrl.envs.transforms import Compose
-from training_utils import tiny
+from training_utils import fit_ball_on_a_rollout, tiny
 
 from torchrl_oscar import ConfidenceBall, ModelSampler
 from torchrl_oscar.envs import CompactModels, Imagination
@@ -19,7 +19,7 @@ from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training import ConfigError, compose, factories, run
 from torchrl_oscar.training.checkpointing import ReplayBufferRows, latest_checkpoint
 from torchrl_oscar.training.config import validate
-from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make_seed_group
+from torchrl_oscar.training.factories import make_replay_buffer, make_seed_group
 
 COMPACT = ("algo.imagined_buffer_size=500", "+algo.sampler.deviation_dtype=float16")
 
@@ -144,10 +144,7 @@ def test_imagined_acrobot_transitions_replay_with_the_models_that_made_them(tmp_
     group = make_seed_group([cfg], get_task("acrobot"))
     c = group.seeds[0]
     assert isinstance(c.imagined_buffer.transform[0], CompactModels)
-    episode = c.env.rollout(60, break_when_any_done=False)
-    c.real_buffer.extend(episode.select(*REAL_KEYS))
-    features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
-    c.ball.update(features, episode["next", "observation"].double())
+    fit_ball_on_a_rollout(c)
     plain = make_replay_buffer(500)
     with_models = Imagination(
         group.model_env, group.imagine_policy, buffers=[c.imagined_buffer], batch_size=8

@@ -21,7 +21,7 @@ from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint
 from torchrl.data import ListStorage, ReplayBuffer
 from torchrl.envs import ExplorationType, set_exploration_type
-from training_utils import tiny, train_cli, wait_for_rows, wandb_record
+from training_utils import fit_ball_on_a_rollout, tiny, train_cli, wait_for_rows, wandb_record
 
 from torchrl_oscar.envs.imagination import NEAR_GOAL, Imagination, RealRows, imagined_step_means
 from torchrl_oscar.results import RESULT_COLUMNS, read_run
@@ -33,7 +33,7 @@ from torchrl_oscar.training.checkpointing import (
     latest_checkpoint,
 )
 from torchrl_oscar.training.config import validate
-from torchrl_oscar.training.factories import REAL_KEYS, make_replay_buffer, make_seed_group
+from torchrl_oscar.training.factories import make_replay_buffer, make_seed_group
 
 pytestmark = pytest.mark.integration  # trains runs (tiers: tests/conftest.py)
 
@@ -530,10 +530,7 @@ def test_real_fraction_adds_real_rows_that_carry_the_ball_centre(tmp_path) -> No
     validate(cfg)
     group = make_seed_group([cfg], get_task("acrobot"))
     c = group.seeds[0]
-    episode = c.env.rollout(60, break_when_any_done=False)
-    c.real_buffer.extend(episode.select(*REAL_KEYS))
-    features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
-    c.ball.update(features, episode["next", "observation"].double())
+    episode = fit_ball_on_a_rollout(c)
     real = RealRows([c.real_buffer], c.ball.center.float().unsqueeze(0), n=2)
     with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
         td = group.imagine_policy(group.model_env.reset())
@@ -562,10 +559,7 @@ def test_oscar_can_replay_imagined_transitions_with_their_models(tmp_path) -> No
     group = make_seed_group([compose(overrides)], get_task("acrobot"))
     c = group.seeds[0]
     assert c.imagined_buffer is not None
-    episode = c.env.rollout(60, break_when_any_done=False)
-    c.real_buffer.extend(episode.select(*REAL_KEYS))
-    features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
-    c.ball.update(features, episode["next", "observation"].double())  # a ball to sample from
+    fit_ball_on_a_rollout(c)
     imagination = Imagination(
         group.model_env, group.imagine_policy, buffers=[c.imagined_buffer], batch_size=8
     )

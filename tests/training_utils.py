@@ -7,6 +7,10 @@ import sys
 import time
 from pathlib import Path
 
+import torch
+
+from torchrl_oscar.envs.replay import REAL_KEYS
+
 REPO = Path(__file__).resolve().parents[1]
 
 TINY = [
@@ -35,6 +39,17 @@ def tiny(algo: str, env: str, run_dir: Path, *extra: str) -> list[str]:
     if algo != "sac":
         overrides += TINY_MODEL
     return overrides + list(extra)
+
+
+def fit_ball_on_a_rollout(components, steps: int = 60):
+    """Roll one seed's real env for ``steps`` steps, store the transitions in its real buffer
+    and fit its ball on them (a ball to sample models from); returns the rollout."""
+    c = components
+    episode = c.env.rollout(steps, break_when_any_done=False)
+    c.real_buffer.extend(episode.select(*REAL_KEYS))
+    features = c.library(torch.cat([episode["observation"], episode["action"]], -1).double())
+    c.ball.update(features, episode["next", "observation"].double())
+    return episode
 
 
 def train_cli(*overrides: str, cwd: Path | None = None, **kwargs) -> subprocess.Popen:
