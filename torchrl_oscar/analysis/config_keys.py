@@ -47,7 +47,9 @@ RENAMED_KEYS: dict[str, tuple[str, dict[Any, Any]]] = {
 }
 #: config keys added since runs were made: ``key -> the value every run made before had``
 #: (``oscar-plot --by comparison`` groups the runs made before it as ``paper``)
-ADDED_KEYS: dict[str, Any] = {"comparison": "paper"}
+#: (``algo.sampler.deviation_dtype`` is an optional key, ``+algo.sampler.deviation_dtype``: a run
+#: without it drew unrounded models)
+ADDED_KEYS: dict[str, Any] = {"comparison": "paper", "algo.sampler.deviation_dtype": None}
 
 
 def _read_config(run_dir: Path) -> dict[str, Any]:
