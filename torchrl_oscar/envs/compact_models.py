@@ -2,7 +2,7 @@
 
 OSCAR's networks read ``s ‖ vec(W)``, so an imagined replay buffer that feeds them keeps the
 model with every transition, twice (``"W"`` and ``("next", "W")``, the same model: the one
-that stepped it). On Acrobot that is 2 × 336 float32, 2688 bytes a row, 6.7 GB for 10 seeds ×
+that stepped it). On Acrobot that is 2 × 336 float32, 2688 bytes a row, 5.4 GB for 10 seeds ×
 200 000 rows. :class:`CompactModels` keeps one float16 (or bfloat16) deviation ``W − Ŵ`` and
 the index of the centre ``Ŵ`` it was drawn around: 676 bytes a row. It is exact when the
 sampler rounds its draws' deviations to that dtype (``ModelSampler(deviation_dtype=...)``):
@@ -79,8 +79,7 @@ class CompactModels(Transform):
         super().__init__(in_keys=[], out_keys=[])
         self._current_center = sampler.current_center  # a bound method: no submodule
         self.deviation_dtype = sampler.deviation_dtype
-        self._centers: list[torch.Tensor] = []  # the table's rows, oldest first
-        self._table: torch.Tensor | None = None
+        self._table: torch.Tensor | None = None  # [n_centres, p_S, d], oldest first
 
     # ------------------------------------------------------------------ extend
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -91,10 +90,14 @@ class CompactModels(Transform):
                 "('next', 'W') differ"
             )
         center = self._current_center().to(model.device)
-        if not self._centers or not torch.equal(center, self._centers[-1].to(center.device)):
-            self._centers.append(center.detach().clone())  # a refit: a new phase's centre
-            self._table = None
-        index = len(self._centers) - 1
+        table = self._table
+        if table is not None:
+            table = table.to(center.device)  # e.g. restored on the CPU, run on a GPU
+        if table is None or not torch.equal(center, table[-1]):
+            new = center.detach().unsqueeze(0)  # a refit: a new phase's centre
+            table = new.clone() if table is None else torch.cat([table, new])
+        self._table = table
+        index = len(table) - 1
         deviation = (model - center).to(self.deviation_dtype)
         if not torch.equal(center + deviation.to(center.dtype), model):
             raise ValueError(
@@ -113,9 +116,7 @@ class CompactModels(Transform):
     # ------------------------------------------------------------------ sample
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         deviation = tensordict.get(DEVIATION_KEY)
-        table = self.centers
-        if table.device != deviation.device:  # e.g. restored on the CPU, sampled on a GPU
-            table = self._table = table.to(deviation.device)
+        table = self._table = self.centers.to(deviation.device)
         model = table[tensordict.get(CENTER_INDEX_KEY).long()] + deviation.to(table.dtype)
         out = tensordict.exclude(DEVIATION_KEY, CENTER_INDEX_KEY)
         out.set("W", model)
@@ -127,22 +128,19 @@ class CompactModels(Transform):
 
     @property
     def centers(self) -> torch.Tensor:
-        """The table of centres, ``[n_phases, p_S, d]`` (one per ball version stored)."""
+        """The table of centres, ``[n_phases, p_S, d]`` (one per centre stored)."""
         if self._table is None:
-            if not self._centers:
-                raise RuntimeError("CompactModels has stored no rows yet; nothing to re-create")
-            device = self._centers[-1].device  # the newest centre's (restored ones: CPU)
-            self._table = torch.stack([c.to(device) for c in self._centers])
+            raise RuntimeError("CompactModels has stored no rows yet; nothing to re-create")
         return self._table
 
     # ---------------------------------------------------------- checkpointing
     def get_extra_state(self) -> dict[str, Any]:
-        return {"centers": self.centers.cpu() if self._centers else None}
+        return {"centers": None if self._table is None else self._table.cpu()}
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
         centers = state["centers"]
-        self._centers = [] if centers is None else list(torch.as_tensor(centers).unbind(0))
-        self._table = None
+        self._table = None if centers is None else torch.as_tensor(centers)
 
     def extra_repr(self) -> str:
-        return f"deviation_dtype={self.deviation_dtype}, centers={len(self._centers)}"
+        n = 0 if self._table is None else len(self._table)
+        return f"deviation_dtype={self.deviation_dtype}, centers={n}"
