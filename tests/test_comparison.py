@@ -10,7 +10,7 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from torchrl_oscar.analysis import group_runs, label_by, load_runs
+from torchrl_oscar.analysis import config_values, group_runs, label_by, load_runs
 from torchrl_oscar.results import ResultsWriter, RunMetadata
 from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training import ConfigError, compose, validate
@@ -107,3 +107,17 @@ def test_the_analysis_keeps_the_comparisons_apart_and_reads_older_runs_as_paper(
     labels = sorted(key.label for key in group_runs(labelled))
     assert labels == ["SAC, comparison=like_for_like", "SAC, comparison=paper"]
     assert any("absent from 1 run" in note for note in notes)
+
+
+def test_grouping_reads_a_key_added_since_as_the_value_such_runs_had(tmp_path) -> None:
+    """The same table as a resume's same-run check (config_history): an old SAC run trained the
+    stacked SAC loss with the model kind ``none`` its algorithm had then."""
+    old = _run(tmp_path / "old", None, 0)
+    values = {v.key: v for v in config_values(old, ["algo.loss.name", "algo.model"])}
+    assert (values["algo.loss.name"].value, values["algo.model"].value) == ("sac", "none")
+    assert values["algo.model"].read_from == ""  # read as added, not from the file
+    _, notes = label_by(load_runs([old]), ["algo.model"])
+    assert notes == (
+        "algo.model absent from 1 run made before it existed: read as none "
+        "(torchrl_oscar.analysis.ADDED_KEYS)",
+    )

@@ -231,6 +231,30 @@ def test_a_run_config_from_before_the_added_keys_still_resumes(tmp_path) -> None
         )
 
 
+def test_a_run_config_from_before_a_rename_resumes_under_the_new_name(tmp_path) -> None:
+    """``on_limits`` was the boolean ``limits_terminate``: a run saved with the old key resumes
+    with the value it maps to and with no other (config_history, shared with oscar-plot --by)."""
+    cfg = compose([*tiny("oscar", "mountaincar", tmp_path), "algo.model_env.on_limits=terminate"])
+    saved = OmegaConf.to_container(run_config(cfg))
+    del saved["algo"]["model_env"]["on_limits"]
+    saved["algo"]["model_env"]["limits_terminate"] = True
+    del saved["comparison"]  # and from before the comparison group: the paper's settings
+    OmegaConf.save(OmegaConf.create(saved), tmp_path / "config.yaml")
+    check_same_run(tmp_path / "config.yaml", cfg)
+    other = compose([*tiny("oscar", "mountaincar", tmp_path), "algo.model_env.on_limits=truncate"])
+    with pytest.raises(ConfigError, match="on_limits: 'terminate' -> 'truncate'"):
+        check_same_run(tmp_path / "config.yaml", other)
+    fair = compose(
+        [
+            *tiny("oscar", "mountaincar", tmp_path),
+            "comparison=like_for_like",
+            "algo.model_env.on_limits=terminate",
+        ]
+    )
+    with pytest.raises(ConfigError, match="comparison: 'paper' -> 'like_for_like'"):
+        check_same_run(tmp_path / "config.yaml", fair)
+
+
 def test_the_stacked_sac_learner_meets_the_protocol() -> None:
     _, obs, act = _specs()
     learner = SACLearner(

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from torchrl_oscar.config_files import flatten_config
+from torchrl_oscar.config_history import ADDED_KEYS, RENAMED_KEYS, added_value, renamed_value
 
 if TYPE_CHECKING:
     from torchrl_oscar.analysis.runs import RunResults
@@ -37,19 +38,6 @@ __all__ = [
 
 #: the resolved config a run started with, beside its ``results.csv`` (``--by`` keys)
 CONFIG_FILE = "config.yaml"
-#: config keys renamed since runs were made: ``new key -> (old key, {old value: new value})``
-#: (CHANGELOG, Breaking), so that a run made before the rename groups with the later ones
-RENAMED_KEYS: dict[str, tuple[str, dict[Any, Any]]] = {
-    "algo.model_env.on_limits": (
-        "algo.model_env.limits_terminate",
-        {True: "terminate", False: "truncate"},
-    ),
-}
-#: config keys added since runs were made: ``key -> the value every run made before had``
-#: (``oscar-plot --by comparison`` groups the runs made before it as ``paper``)
-#: (``algo.sampler.deviation_dtype`` is an optional key, ``+algo.sampler.deviation_dtype``: a run
-#: without it drew unrounded models)
-ADDED_KEYS: dict[str, Any] = {"comparison": "paper", "algo.sampler.deviation_dtype": None}
 
 
 def _read_config(run_dir: Path) -> dict[str, Any]:
@@ -136,12 +124,11 @@ def config_values(run_dir: Path | str, keys: Sequence[str]) -> list[ConfigValue]
         found, value, section = _lookup(config, key)
         read_from = key
         if not found and key in RENAMED_KEYS:
-            old_key, old_values = RENAMED_KEYS[key]
-            old_found, old_value, _ = _lookup(config, old_key)
-            if old_found and old_value in old_values:
-                found, value, read_from = True, old_values[old_value], old_key
+            found, renamed, old_key = renamed_value(key, flatten_config(config))
+            if found:
+                value, read_from = renamed, old_key
         if not found and key in ADDED_KEYS:
-            found, value, read_from = True, ADDED_KEYS[key], ""
+            found, value, read_from = True, added_value(key, flatten_config(config)), ""
         if not found:
             where = f"its section {section!r}" if section else "its top level"
             has = ", ".join(sorted(value)) if isinstance(value, dict) else "no keys"
@@ -185,14 +172,15 @@ def label_by(runs: list[RunResults], by: Sequence[str]) -> tuple[list[RunResults
         values = config_values(run.path, by)
         for value in values:
             if value.read_from != value.key:
-                renamed[(value.key, value.read_from)] += 1
+                # a renamed key: counted per old name; an added key (read_from ""): per value
+                renamed[(value.key, value.read_from, "" if value.read_from else value.value)] += 1
         labelled.append(replace(run, by=tuple((v.key, v.value) for v in values)))
     notes = tuple(
         f"{key} read from the older key {old} in {n} run{'s' if n > 1 else ''} "
         f"(renamed; torchrl_oscar.analysis.RENAMED_KEYS)"
         if old
         else f"{key} absent from {n} run{'s' if n > 1 else ''} made before it existed: read as "
-        f"{ADDED_KEYS[key]!r} (torchrl_oscar.analysis.ADDED_KEYS)"
-        for (key, old), n in renamed.items()
+        f"{value} (torchrl_oscar.analysis.ADDED_KEYS)"
+        for (key, old, value), n in renamed.items()
     )
     return labelled, notes

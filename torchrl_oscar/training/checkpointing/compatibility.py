@@ -3,41 +3,27 @@
 ``resume=<run_dir>`` needs a checkpoint there, ``resume=auto`` continues only where one exists
 (:func:`resume_requested`); a resumed run may change only :data:`RESUMABLE_CHANGES`
 (:func:`check_same_run`), and a key added to the config after a run was made reads, for that
-run, as the value it trained with (:data:`ADDED_KEYS`).
+run, as the value it trained with, and a renamed key under its old name
+(:mod:`torchrl_oscar.config_history`).
 """
 
 from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_oscar.config_files import flatten_config
+from torchrl_oscar.config_history import ADDED_KEYS, RENAMED_KEYS, added_value, renamed_value
 from torchrl_oscar.training.checkpointing.rotation import (
     CHECKPOINT_DIR,
     CheckpointSearch,
     find_checkpoints,
 )
-from torchrl_oscar.training.config import MODEL_KINDS, ConfigError
+from torchrl_oscar.training.config import ConfigError
 
 __all__ = ["ADDED_KEYS", "RESUMABLE_CHANGES", "check_same_run", "resume_requested", "run_config"]
-
-#: Keys added to the run config after runs were made, with the value that reproduces how
-#: those runs trained: a run config without them resumes if the new config keeps that value
-#: (a callable computes the value from the saved config's flat keys).
-ADDED_KEYS: dict[str, Any] = {
-    "algo.model": lambda saved: MODEL_KINDS.get(saved.get("algo.name")),
-    "algo.loss.name": "sac",
-    "algo.loss.stacked": True,
-    "comparison": "paper",
-    "env.task._target_": "torchrl_oscar.tasks.get_task",
-    "env.task.name": lambda saved: saved.get("env.name"),
-    "env.make._target_": "torchrl_oscar.envs.make_env",
-    "env.make._partial_": True,
-    "env.make.name": lambda saved: saved.get("env.name"),
-}
 
 #: What a resumed run may change: its length, where and how it reports, and its speed knobs.
 RESUMABLE_CHANGES = (
@@ -101,9 +87,7 @@ def check_same_run(saved_config: Path, cfg: DictConfig) -> None:
         return  # a run from before config.yaml was written: nothing to compare
     before = flatten_config(OmegaConf.to_container(OmegaConf.load(saved_config)))
     now = flatten_config(OmegaConf.to_container(run_config(cfg)))
-    # a run from before a key was added trained as its ADDED_KEYS value says
-    added = {k: v(before) if callable(v) else v for k, v in ADDED_KEYS.items() if k in now}
-    before = {**added, **before, **_loss_node_keys(before, now)}
+    before = {**_as_now(before, now), **_loss_node_keys(before, now)}
     changed = [
         f"{key}: {before.get(key, '<absent>')!r} -> {now.get(key, '<absent>')!r}"
         for key in sorted(set(before) | set(now))
@@ -114,6 +98,25 @@ def check_same_run(saved_config: Path, cfg: DictConfig) -> None:
             f"resume: {saved_config.parent} was trained with other settings ({'; '.join(changed)});"
             f" a resumed run may change only {', '.join(RESUMABLE_CHANGES)}"
         )
+
+
+def _as_now(before: dict, now: dict) -> dict:
+    """A saved flat config read as ``now``'s keys: a key renamed since under its new name
+    (:data:`~torchrl_oscar.config_history.RENAMED_KEYS`), a key added since at the value the
+    run trained with (:data:`~torchrl_oscar.config_history.ADDED_KEYS`)."""
+    out = dict(before)
+    for key in now:
+        if key in before:
+            continue
+        if key in RENAMED_KEYS:
+            found, value, old_key = renamed_value(key, before)
+            if found:
+                del out[old_key]
+                out[key] = value
+                continue
+        if key in ADDED_KEYS:
+            out[key] = added_value(key, before)
+    return out
 
 
 def _loss_node_keys(before: dict, now: dict) -> dict:
