@@ -22,6 +22,7 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from torchrl_oscar.analysis import (
     RunResults,
@@ -30,7 +31,18 @@ from torchrl_oscar.analysis import (
     load_runs,
     probability_of_improvement,
 )
-from torchrl_oscar.tasks import get_task
+from torchrl_oscar.tasks import Task, get_task
+from torchrl_oscar.training.systems import make_task
+
+
+def run_task(run: RunResults) -> Task:
+    """The task a run trained on: its ``config.yaml``'s ``env.task`` (a task of one's own,
+    such as Pendulum, is named there only), or the paper's task of that name for a run saved
+    without it."""
+    config = run.path / "config.yaml"
+    if not config.is_file():
+        return get_task(run.metadata.env)
+    return make_task(OmegaConf.load(config))
 
 
 def parse_block(text: str) -> tuple[int, int]:
@@ -57,7 +69,7 @@ def block_means(
         if len(rows) < last - first + 1:
             return None
         means.append(float(np.mean([row["return"] for row in rows])))
-        task = get_task(run.metadata.env)
+        task = run_task(run)
         goals += [task.reached_goal(row["return"], int(row["length"])) for row in rows]
     return means, float("nan") if None in goals else float(np.mean(goals))
 

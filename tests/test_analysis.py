@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.stats
+import yaml
 from matplotlib.collections import LineCollection
 from PIL import Image
 from rliable import metrics
@@ -861,6 +862,19 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
     assert swing.split("\n")[2] == "| 1–2 | 25 ± 14 | — |"
     with pytest.raises(ValueError, match=r"runs of several envs \['acrobot', 'swingup'\]"):
         module.table(load_runs([tmp_path]), [(1, 2)], None)
+
+
+def test_block_returns_reads_a_task_the_package_does_not_name_from_the_run_config(tmp_path) -> None:
+    """Pendulum is named by its config's ``env.task._target_`` only (as a system of one's own)."""
+    module = _script("block_returns")
+    for seed, returns in enumerate([[-1500.0, -300.0], [-1200.0, -200.0]]):
+        folder = write_run(tmp_path / f"p{seed}", returns, env="pendulum", seed=seed)
+        task = {"_target_": "torchrl_oscar.tasks.pendulum.pendulum_task"}
+        config = {"env": {"name": "pendulum", "task": task}, "algo": {"name": "sac"}}
+        (folder / "config.yaml").write_text(yaml.safe_dump(config))
+    assert module.run_task(load_runs([tmp_path])[0]).name == "pendulum"
+    lines = module.table(load_runs([tmp_path]), [(1, 2)], None).split("\n")
+    assert lines[2] == "| 1–2 | -800 ± 100 | — |"  # seed means -900, -700 (s.e. 100); no goal
 
 
 def test_seed_scalars_averages_each_seeds_logged_scalars_over_a_block(tmp_path) -> None:
