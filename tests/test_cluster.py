@@ -312,6 +312,18 @@ def test_ray_configs_pass_nothing_that_ray_init_refuses_and_local_means_a_new_in
 # ------------------------------------------------------------------------------------- Slurm
 
 
+def _local_slurm_script(action: str, folder: Path) -> subprocess.CompletedProcess[str]:
+    """``scripts/local_slurm.sh <action> <folder>`` (start or stop), its output captured."""
+    script = REPO / "scripts" / "local_slurm.sh"
+    return subprocess.run(
+        ["bash", str(script), action, str(folder)],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
+    )
+
+
 @pytest.fixture(scope="module")
 def local_slurm() -> Iterator[dict[str, str]]:
     """``scripts/local_slurm.sh start`` in a folder of its own; yields the environment that
@@ -324,25 +336,12 @@ def local_slurm() -> Iterator[dict[str, str]]:
             "(apt-get install -y slurm-wlm munge; .ci/run installs them as root)"
         )
     folder = _short_tmp("oscar-slurm-")
-    script = REPO / "scripts" / "local_slurm.sh"
     try:
-        done = subprocess.run(
-            ["bash", str(script), "start", str(folder)],
-            capture_output=True,
-            text=True,
-            timeout=180,
-            check=False,
-        )
+        done = _local_slurm_script("start", folder)
         assert done.returncode == 0, done.stdout + done.stderr
         yield _clean_env(SLURM_CONF=str(folder / "slurm.conf"))
     finally:
-        stop = subprocess.run(
-            ["bash", str(script), "stop", str(folder)],
-            capture_output=True,
-            text=True,
-            timeout=180,
-            check=False,
-        )
+        stop = _local_slurm_script("stop", folder)
         assert stop.returncode == 0, stop.stdout + stop.stderr
         shutil.rmtree(folder, ignore_errors=True)
 
