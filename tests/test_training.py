@@ -102,6 +102,25 @@ def _csv_scalars(run_dir: Path, exp_name: str) -> dict[str, list[str]]:
     return {str(p.relative_to(scalars)): p.read_text().splitlines() for p in scalars.rglob("*.csv")}
 
 
+def test_a_fresh_start_over_an_earlier_start_keeps_only_its_own_scalars(tmp_path) -> None:
+    """``resume=auto`` where an earlier start left results but no checkpoint starts afresh: its
+    results.csv and its CSV scalars both hold the new start's episodes only, as a run in an
+    empty folder does."""
+    fresh = run(compose(tiny("sac", "mountaincar", tmp_path / "fresh", "episodes=2")))
+    again = tmp_path / "again"
+    run(compose(tiny("sac", "mountaincar", again, "episodes=1", "checkpoint_every=100")))
+    shutil.rmtree(again / CHECKPOINT_DIR)  # the earlier start: a row, scalars, no checkpoint
+    with pytest.warns(UserWarning, match="no checkpoint; starting it afresh"):
+        second = run(compose(tiny("sac", "mountaincar", again, "episodes=2", "resume=auto")))
+    assert second.returns == fresh.returns
+    exp = "mountaincar_sac_seed0"
+    assert (
+        _csv_scalars(again, exp)["train/return.csv"]
+        == (_csv_scalars(tmp_path / "fresh", exp)["train/return.csv"])
+    )
+    assert len(_csv_scalars(again, exp)["train/return.csv"]) == 2
+
+
 @pytest.mark.parametrize(
     ("algo", "env"),
     [

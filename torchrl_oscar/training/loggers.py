@@ -108,10 +108,12 @@ def make_logger(
         # a resumed run keeps the grouping it started with; a key set in cfg.logger wins
         grouping = {**wandb_grouping(cfg), **_saved_grouping(saved)}
         extra.update((k, v) for k, v in grouping.items() if k not in cfg.logger)
-    if resume_step is not None:
-        if _is(target, "CSVLogger"):
-            _cut_csv_scalars(run_dir / exp_name / "scalars", resume_step)
-        elif "purge_step" in params:
+    if _is(target, "CSVLogger"):
+        # a fresh start over an earlier start's folder (resume=auto without a checkpoint)
+        # rewrites results.csv: its scalars start empty too, or they would hold both starts
+        _cut_csv_scalars(run_dir / exp_name / "scalars", 0 if resume_step is None else resume_step)
+    elif resume_step is not None:
+        if "purge_step" in params:
             extra["purge_step"] = resume_step + 1
         elif _is(target, "WandbLogger") and saved and saved.get("wandb_id"):
             extra.update(
@@ -193,8 +195,12 @@ def logger_state(logger: Logger | None) -> dict[str, Any]:
 
 
 def _cut_csv_scalars(scalars_dir: Path, last_step: int) -> None:
-    """Drop the rows logged past ``last_step`` from every ``<metric>.csv`` (``step,value``)."""
+    """Drop the rows logged past ``last_step`` from every ``<metric>.csv`` (``step,value``);
+    a file left without rows goes (the logger makes it again when the metric is logged)."""
     for path in scalars_dir.rglob("*.csv"):
         lines = path.read_text().splitlines(keepends=True)
         kept = [line for line in lines if int(float(line.split(",", 1)[0])) <= last_step]
-        write_text_atomically(path, "".join(kept))
+        if kept:
+            write_text_atomically(path, "".join(kept))
+        else:
+            path.unlink()
