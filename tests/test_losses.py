@@ -3,6 +3,8 @@ names it), the diagnostic critic read in eval mode, and the loss node validated 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -156,3 +158,28 @@ def test_the_loss_node_is_validated_up_front(tmp_path) -> None:
     for overrides, message in bad:
         with pytest.raises(ConfigError, match=message):
             check(*overrides)
+
+
+@pytest.mark.integration  # trains a seconds-long OSCAR-TD3 run
+def test_real_actions_reads_each_episodes_actions_from_the_run_checkpoint(tmp_path) -> None:
+    """``scripts/real_actions.py`` (the saturation diagnostic of docs/components.md) splits
+    the checkpoint's real actions by results.csv's lengths and reads the env's own bound."""
+    import importlib.util
+
+    from torchrl_oscar.results import read_run
+    from torchrl_oscar.training import run
+
+    spec = importlib.util.spec_from_file_location(
+        "real_actions", Path(__file__).parent.parent / "scripts" / "real_actions.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    run(compose(tiny("oscar", "mountaincar", tmp_path, "algo/loss=td3", "episodes=2")))
+    episodes, bound = script.episode_actions(tmp_path)
+    lengths = [int(row["length"]) for row in read_run(tmp_path)[1]]
+    assert [len(a) for a in episodes] == lengths and len(lengths) == 2
+    assert bound == 1.0  # MountainCarContinuous: force in [-1, 1]
+    assert all(a.abs().max() <= bound for a in episodes)
+    assert episodes[0].std() > 0  # the actor plus exploration noise, not a constant
+    lines = script.table([tmp_path]).split("\n")
+    assert len(lines) == 3 and lines[2].count(" / ") == 2
