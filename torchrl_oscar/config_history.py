@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["ADDED_KEYS", "RENAMED_KEYS", "added_value", "renamed_value"]
+__all__ = ["ADDED_KEYS", "RENAMED_KEYS", "saved_value"]
 
 #: config keys renamed since runs were made: ``new key -> (old key, {old value: new value})``
 #: (CHANGELOG, Breaking), so that a run made before the rename reads as the later ones
@@ -50,28 +50,24 @@ ADDED_KEYS: dict[str, Any | Callable[[Mapping[str, Any]], Any]] = {
 }
 
 
-def added_value(key: str, saved: Mapping[str, Any]) -> Any:
-    """The value ``key`` (in :data:`ADDED_KEYS`) had in a run whose flat config is ``saved``.
+def saved_value(key: str, saved: Mapping[str, Any]) -> tuple[bool, Any, str]:
+    """``(found, value, read_from)`` of ``key`` in a run whose flat config ``saved`` lacks it:
+    under its old name (:data:`RENAMED_KEYS`; ``read_from`` is that name), else as the value
+    runs made before the key had (:data:`ADDED_KEYS`; ``read_from`` is ``""``), else not found.
 
     Examples:
-        >>> added_value("env.make.name", {"env.name": "acrobot"})
-        'acrobot'
-        >>> added_value("comparison", {})
-        'paper'
-    """
-    value = ADDED_KEYS[key]
-    return value(saved) if callable(value) else value
-
-
-def renamed_value(key: str, saved: Mapping[str, Any]) -> tuple[bool, Any, str]:
-    """``(found, value, old key)`` of ``key`` (in :data:`RENAMED_KEYS`) read under its old
-    name in a run's flat config ``saved``; not found where the old key or value is absent.
-
-    Examples:
-        >>> renamed_value("algo.model_env.on_limits", {"algo.model_env.limits_terminate": True})
+        >>> saved_value("algo.model_env.on_limits", {"algo.model_env.limits_terminate": True})
         (True, 'terminate', 'algo.model_env.limits_terminate')
+        >>> saved_value("env.make.name", {"env.name": "acrobot"})
+        (True, 'acrobot', '')
+        >>> saved_value("comparison", {}), saved_value("algo.nope", {})
+        ((True, 'paper', ''), (False, None, ''))
     """
-    old_key, old_values = RENAMED_KEYS[key]
-    if old_key in saved and saved[old_key] in old_values:
-        return True, old_values[saved[old_key]], old_key
-    return False, None, old_key
+    if key in RENAMED_KEYS:
+        old_key, old_values = RENAMED_KEYS[key]
+        if old_key in saved and saved[old_key] in old_values:
+            return True, old_values[saved[old_key]], old_key
+    if key in ADDED_KEYS:
+        value = ADDED_KEYS[key]
+        return True, value(saved) if callable(value) else value, ""
+    return False, None, ""

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from torchrl_oscar.config_files import flatten_config
-from torchrl_oscar.config_history import ADDED_KEYS, RENAMED_KEYS, added_value, renamed_value
+from torchrl_oscar.config_history import ADDED_KEYS, RENAMED_KEYS, saved_value
 
 if TYPE_CHECKING:
     from torchrl_oscar.analysis.runs import RunResults
@@ -119,16 +119,16 @@ def config_values(run_dir: Path | str, keys: Sequence[str]) -> list[ConfigValue]
     """
     run_dir = Path(run_dir)
     config = _read_config(run_dir)
+    flat = None  # its flat keys, made once where a key is missing
     result = []
     for key in keys:
         found, value, section = _lookup(config, key)
         read_from = key
-        if not found and key in RENAMED_KEYS:
-            found, renamed, old_key = renamed_value(key, flatten_config(config))
+        if not found:  # a key renamed or added since the run was made
+            flat = flat if flat is not None else flatten_config(config)
+            found, earlier, earlier_key = saved_value(key, flat)
             if found:
-                value, read_from = renamed, old_key
-        if not found and key in ADDED_KEYS:
-            found, value, read_from = True, added_value(key, flatten_config(config)), ""
+                value, read_from = earlier, earlier_key
         if not found:
             where = f"its section {section!r}" if section else "its top level"
             has = ", ".join(sorted(value)) if isinstance(value, dict) else "no keys"

@@ -15,7 +15,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_oscar.config_files import flatten_config
-from torchrl_oscar.config_history import ADDED_KEYS, RENAMED_KEYS, added_value, renamed_value
+from torchrl_oscar.config_history import ADDED_KEYS, saved_value
 from torchrl_oscar.training.checkpointing.rotation import (
     CHECKPOINT_DIR,
     CheckpointSearch,
@@ -108,14 +108,11 @@ def _as_now(before: dict, now: dict) -> dict:
     for key in now:
         if key in before:
             continue
-        if key in RENAMED_KEYS:
-            found, value, old_key = renamed_value(key, before)
-            if found:
-                del out[old_key]
-                out[key] = value
-                continue
-        if key in ADDED_KEYS:
-            out[key] = added_value(key, before)
+        found, value, read_from = saved_value(key, before)
+        if found:
+            if read_from:  # renamed: the old key is gone now
+                del out[read_from]
+            out[key] = value
     return out
 
 
