@@ -19,7 +19,9 @@ as ``oscar-plot --by`` does.
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -38,11 +40,14 @@ from torchrl_oscar.training.systems import make_task
 def run_task(run: RunResults) -> Task:
     """The task a run trained on: its ``config.yaml``'s ``env.task`` (a task of one's own,
     such as Pendulum, is named there only), or the paper's task of that name for a run saved
-    without it."""
-    config = run.path / "config.yaml"
-    if not config.is_file():
-        return get_task(run.metadata.env)
-    return make_task(OmegaConf.load(config))
+    without it. Built once per run folder (every block reads it)."""
+    return _task_at(run.path, run.metadata.env)
+
+
+@functools.cache
+def _task_at(run_dir: Path, env: str) -> Task:
+    config = run_dir / "config.yaml"
+    return make_task(OmegaConf.load(config)) if config.is_file() else get_task(env)
 
 
 def parse_block(text: str) -> tuple[int, int]:
