@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -15,6 +14,7 @@ import yaml
 from matplotlib.collections import LineCollection
 from PIL import Image
 from rliable import metrics
+from training_utils import load_script
 
 from torchrl_oscar.analysis import (
     ALGO_LABELS,
@@ -777,23 +777,13 @@ def test_retention_after_first_reaching_the_bar(tmp_path, evals, reached_at, wor
         retention(run, reach=-250, floor=-150)
 
 
-def _script(name: str):
-    """A ``scripts/`` report script loaded as a module."""
-    spec = importlib.util.spec_from_file_location(
-        f"{name}_script", Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def acrobot_lengths(returns: list[float]) -> list[int]:
     """Real Acrobot lengths: -1 per step and 0 on the goal step, at most 500 steps."""
     return [min(500, 1 - int(value)) for value in returns]
 
 
 def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -> None:
-    module = _script("noise_learning")
+    module = load_script("noise_learning")
     noise = ("student_t", 0.1)
     a, b = [-500.0, -300.0, -140.0], [-500.0, -499.0, -201.0]  # -499: a goal on the 500th step
     write_run(tmp_path / "a", a, env="acrobot", seed=0, noise=noise, lengths=acrobot_lengths(a))
@@ -823,7 +813,7 @@ def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -
 
 @pytest.mark.integration
 def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tmp_path) -> None:
-    module = _script("block_returns")
+    module = load_script("block_returns")
     oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
     runs = {
         "o0": [-500.0, -300.0, -200.0, -100.0],
@@ -866,7 +856,7 @@ def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tm
 
 def test_block_returns_reads_a_task_the_package_does_not_name_from_the_run_config(tmp_path) -> None:
     """Pendulum is named by its config's ``env.task._target_`` only (as a system of one's own)."""
-    module = _script("block_returns")
+    module = load_script("block_returns")
     for seed, returns in enumerate([[-1500.0, -300.0], [-1200.0, -200.0]]):
         folder = write_run(tmp_path / f"p{seed}", returns, env="pendulum", seed=seed)
         task = {"_target_": "torchrl_oscar.tasks.pendulum.pendulum_task"}
@@ -878,7 +868,7 @@ def test_block_returns_reads_a_task_the_package_does_not_name_from_the_run_confi
 
 
 def test_seed_scalars_averages_each_seeds_logged_scalars_over_a_block(tmp_path) -> None:
-    module = _script("seed_scalars")
+    module = load_script("seed_scalars")
     oscar = {"env": "acrobot", "algo": "oscar", "ball_scale": 1.0}
     returns = {0: [-500.0, -200.0, -100.0, -500.0], 1: [-500.0, -300.0, -150.0, -120.0]}
     alphas = {0: [0.2, 0.1, 0.04, 0.02], 1: [0.2, 0.15, 0.12, 0.1]}
@@ -916,7 +906,7 @@ def test_seed_scalars_averages_each_seeds_logged_scalars_over_a_block(tmp_path) 
 
 
 def test_block_returns_rejects_a_block_that_is_not_first_dash_last() -> None:
-    module = _script("block_returns")
+    module = load_script("block_returns")
     assert module.parse_block("21-40") == (21, 40)
     for bad in ["40-21", "0-3", "a-b", "21"]:
         with pytest.raises(Exception, match=f"block '{bad}'"):

@@ -3,13 +3,11 @@ names it), the diagnostic critic read in eval mode, and the loss node validated 
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 import torch
 from omegaconf import OmegaConf
 from torchrl.objectives import CrossQLoss, DDPGLoss, IQLLoss, SACLoss
-from training_utils import tiny
+from training_utils import load_script, tiny
 
 from torchrl_oscar import make_env
 from torchrl_oscar.agents import (
@@ -164,16 +162,10 @@ def test_the_loss_node_is_validated_up_front(tmp_path) -> None:
 def test_real_actions_reads_each_episodes_actions_from_the_run_checkpoint(tmp_path) -> None:
     """``scripts/real_actions.py`` (the saturation diagnostic of docs/components.md) splits
     the checkpoint's real actions by results.csv's lengths and reads the env's own bound."""
-    import importlib.util
-
     from torchrl_oscar.results import read_run
     from torchrl_oscar.training import run
 
-    spec = importlib.util.spec_from_file_location(
-        "real_actions", Path(__file__).parent.parent / "scripts" / "real_actions.py"
-    )
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("real_actions")
     run(compose(tiny("oscar", "mountaincar", tmp_path, "algo/loss=td3", "episodes=2")))
     episodes, bound = script.episode_actions(tmp_path)
     lengths = [int(row["length"]) for row in read_run(tmp_path)[1]]

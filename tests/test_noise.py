@@ -10,11 +10,8 @@ W* at rate ≥ 1 − δ under every family (``scripts/noise_wstar.py``).
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +19,7 @@ import pytest
 import torch
 from scipy import stats
 from tensordict import TensorDictBase
+from training_utils import load_script
 
 from torchrl_oscar.envs import ACROBOT_ENV_ID, ENV_NAMES, make_env
 from torchrl_oscar.envs.noise import (
@@ -39,18 +37,7 @@ from torchrl_oscar.envs.noise import (
 from torchrl_oscar.tasks import get_task
 from torchrl_oscar.training.config import ConfigError, compose, validate
 
-ROOT = Path(__file__).resolve().parents[1]
 FAMILIES = NOISE_FAMILIES[1:]
-
-
-def _script(script: str = "noise_wstar"):
-    name = f"{script}_script"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{script}.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
 
 
 def _replay(name: str, actions: torch.Tensor, noise=None, seed: int = 3) -> TensorDictBase:
@@ -345,7 +332,7 @@ def test_make_components_passes_the_noise() -> None:
 
 # ------------------------------------------------------------------- part 2: exact W*
 def test_library_reproduces_w_star_on_unclipped_noise_free_transitions() -> None:
-    ex = _script()
+    ex = load_script("noise_wstar")
     data = ex.collect("none", 0.0, 3, seed=0)
     assert data.exact.mean() > 0.99
     phi = ex.features(data.s, data.a)
@@ -356,7 +343,7 @@ def test_library_reproduces_w_star_on_unclipped_noise_free_transitions() -> None
 
 def test_clipped_transitions_are_excluded() -> None:
     """With the car driven into the wall, W* fails exactly on the transitions marked clipped."""
-    ex = _script()
+    ex = load_script("noise_wstar")
     env = gym.make("MountainCarContinuous-v0")
     env.reset(seed=0)
     rows = []
@@ -378,7 +365,7 @@ def test_clipped_transitions_are_excluded() -> None:
 def test_theorem_3_2_ball_covers_w_star_under_each_family(family: str) -> None:
     """The ball at σ²β(δ, ρ/σ²) + α‖W*‖² (δ = 0.1) holds W* in ≥ 1 − δ of the draws (3-sd
     binomial floor), and it is not vacuous: W* moved by 0.05 on the constant column is out."""
-    ex = _script()
+    ex = load_script("noise_wstar")
     reps, delta = 30, ex.DELTA
     covered = excluded = 0
     moved = ex.w_star()
@@ -396,7 +383,7 @@ def test_theorem_3_2_ball_covers_w_star_under_each_family(family: str) -> None:
 def test_strong_noise_alone_swings_the_acrobot_up_and_weak_noise_does_not() -> None:
     """Why the Acrobot noise runs use scale 0.1 (``scripts/noise_policies.py``): at 0.5 the
     zero-torque policy reaches the goal, at 0.1 (and without noise) it stays at -500."""
-    returns = _script("noise_policies").episode_returns
+    returns = load_script("noise_policies").episode_returns
     for family, scale in (("none", 0.0), ("gaussian", 0.1), ("student_t", 0.1)):
         r, goal = returns("acrobot", family, scale, "zero", 2)
         assert list(r) == [-500.0, -500.0] and not goal.any(), family

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 import time
@@ -29,6 +30,18 @@ TINY_MODEL = [
     "algo.imagined_batch=8",
     "algo.sindy.n_models=3",
 ]
+
+
+def load_script(name: str):
+    """``scripts/<name>.py`` loaded as a module (once: registered as ``<name>_script``, so its
+    dataclasses and pickles resolve)."""
+    module_name = f"{name}_script"
+    if module_name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(module_name, REPO / "scripts" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[module_name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[module_name]
 
 
 def tiny(algo: str, env: str, run_dir: Path, *extra: str) -> list[str]:
