@@ -21,10 +21,8 @@ from __future__ import annotations
 import argparse
 import functools
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
 
 from torchrl_oscar.analysis import (
     RunResults,
@@ -33,21 +31,17 @@ from torchrl_oscar.analysis import (
     load_runs,
     probability_of_improvement,
 )
-from torchrl_oscar.tasks import Task, get_task
-from torchrl_oscar.training.systems import make_task
+from torchrl_oscar.tasks import Task
+from torchrl_oscar.training.systems import saved_run_task
 
 
 def run_task(run: RunResults) -> Task:
-    """The task a run trained on: its ``config.yaml``'s ``env.task`` (a task of one's own,
-    such as Pendulum, is named there only), or the paper's task of that name for a run saved
-    without it. Built once per run folder (every block reads it)."""
+    """The task a run trained on (:func:`~torchrl_oscar.training.systems.saved_run_task`),
+    built once per run folder: every block reads it."""
     return _task_at(run.path, run.metadata.env)
 
 
-@functools.cache
-def _task_at(run_dir: Path, env: str) -> Task:
-    config = run_dir / "config.yaml"
-    return make_task(OmegaConf.load(config)) if config.is_file() else get_task(env)
+_task_at = functools.cache(saved_run_task)
 
 
 def parse_block(text: str) -> tuple[int, int]:

@@ -12,7 +12,8 @@ group_runs`) and prints, per group and over its first ``--episodes`` real episod
   of those episodes that reached the goal.
 
 Run: ``python scripts/noise_learning.py docs/runs/noise_acrobot docs/runs/acrobot_collapse/
-tau05_nulldrop docs/runs/fig1b_acrobot_curves --episodes 40 --bar acrobot=-150``.
+tau05_nulldrop docs/runs/fig1b_acrobot_curves --episodes 40 --bar acrobot=-150``;
+``--by comparison`` (repeatable) also groups by a config key, as ``oscar-plot --by`` does.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from torchrl_oscar.analysis import ENV_LABELS, RunResults, group_runs, load_runs
-from torchrl_oscar.tasks import get_task
+from torchrl_oscar.analysis import ENV_LABELS, RunResults, group_runs, label_by, load_runs
+from torchrl_oscar.training.systems import saved_run_task
 
 LAST = 10
 
@@ -38,7 +39,7 @@ def first_at_or_above(run: RunResults, bar: float, episodes: int) -> int | None:
 
 def _goals(run: RunResults, episodes: int) -> list[bool | None]:
     """Per training episode ≤ ``episodes``: did it reach the goal (``None``: no goal)."""
-    task = get_task(run.metadata.env)
+    task = saved_run_task(run.path, run.metadata.env)
     return [task.reached_goal(row["return"], int(row["length"])) for row in run.rows[:episodes]]
 
 
@@ -86,12 +87,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("roots", nargs="+", help="run or sweep folders")
     parser.add_argument("--episodes", type=int, default=10**9, help="use the first N episodes")
     parser.add_argument("--bar", action="append", default=[], help="env=value, e.g. acrobot=-150")
+    parser.add_argument(
+        "--by",
+        action="append",
+        default=[],
+        metavar="KEY",
+        help="also group by this key of each run's config.yaml (repeatable), e.g. comparison",
+    )
     args = parser.parse_args(argv)
     bars = {}
     for item in args.bar:
         env, _, value = item.partition("=")
         bars[env] = float(value)
-    print(table(load_runs(args.roots), args.episodes, bars))
+    runs, notes = label_by(load_runs(args.roots), args.by)
+    print(table(runs, args.episodes, bars))
+    for note in notes:
+        print(f"note: {note}")
 
 
 if __name__ == "__main__":

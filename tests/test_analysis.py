@@ -811,6 +811,24 @@ def test_noise_learning_table_counts_first_solves_and_goals_per_seed(tmp_path) -
     assert swing.split("\n")[2].endswith("| — (bar 800) | — | 15 | — |")
 
 
+def test_noise_learning_by_a_config_key_separates_runs_of_one_seed(tmp_path, capsys) -> None:
+    """Seed 0 under the paper's settings and like-for-like: one group each with ``--by
+    comparison``; a run saved before the key existed reads as ``paper``."""
+    module = load_script("noise_learning")
+    paper = write_run(tmp_path / "paper", [-30.0, 95.0], seed=0)  # at the bar in episode 2
+    (paper / "config.yaml").write_text(yaml.safe_dump({"env": {"name": "mountaincar"}}))
+    same = write_run(tmp_path / "lfl", [-30.0, -20.0], seed=0)
+    config = {"env": {"name": "mountaincar"}, "comparison": "like_for_like"}
+    (same / "config.yaml").write_text(yaml.safe_dump(config))
+    with pytest.raises(ValueError, match="seeds \\[0\\] twice"):
+        module.main([str(tmp_path)])
+    module.main([str(tmp_path), "--by", "comparison"])
+    out = capsys.readouterr().out
+    assert "| SAC, comparison=like_for_like | 1 | 2 | — (bar 90) |" in out
+    assert "| SAC, comparison=paper | 1 | 2 | 2 (bar 90) |" in out
+    assert "comparison absent from 1 run made before it existed: read as paper" in out
+
+
 @pytest.mark.integration
 def test_block_returns_table_averages_each_seed_over_a_block_and_counts_goals(tmp_path) -> None:
     module = load_script("block_returns")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import importlib
 from collections.abc import Callable
+from pathlib import Path
 
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -16,7 +17,14 @@ from torchrl_oscar.envs import make_env
 from torchrl_oscar.tasks import TASK_NAMES, Task, get_task
 from torchrl_oscar.training.errors import ConfigError
 
-__all__ = ["check_target", "episode_steps", "make_env_factory", "make_real_envs", "make_task"]
+__all__ = [
+    "check_target",
+    "episode_steps",
+    "make_env_factory",
+    "make_real_envs",
+    "make_task",
+    "saved_run_task",
+]
 
 
 def make_task(cfg: DictConfig) -> Task:
@@ -55,6 +63,15 @@ def make_task(cfg: DictConfig) -> Task:
             f"{task.name!r} (the two must agree: run.json records env.name)"
         )
     return task
+
+
+def saved_run_task(run_dir: Path | str, env: str) -> Task:
+    """The task a saved run trained on: :func:`make_task` of its ``config.yaml`` (a task of
+    one's own, such as Pendulum, is named only there), or the paper's task ``env`` (its
+    ``run.json``'s) for a run folder without a config. For the analysis scripts, which read
+    returns and need the task's goal and bounds."""
+    config = Path(run_dir) / "config.yaml"
+    return make_task(OmegaConf.load(config)) if config.is_file() else get_task(env)
 
 
 def make_env_factory(cfg: DictConfig) -> Callable[..., EnvBase]:
