@@ -3,7 +3,7 @@ episodes: 10
 device: cpu
 threads: 1
 precision: fp32
-compile: false
+compile: true
 run_dir: multirun/fig2a_like_for_like/sindy_sac_seeds0-9/seed8
 resume: auto
 checkpoint_every: 1
