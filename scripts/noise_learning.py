@@ -43,9 +43,8 @@ def _goals(run: RunResults, episodes: int) -> list[bool | None]:
     return [task.reached_goal(row["return"], int(row["length"])) for row in run.rows[:episodes]]
 
 
-def first_goal(run: RunResults, episodes: int) -> int | None:
-    """First training episode ≤ ``episodes`` that reached the goal."""
-    goals = _goals(run, episodes)
+def first_goal(run: RunResults, goals: Sequence[bool | None]) -> int | None:
+    """First training episode that reached the goal, from the run's :func:`_goals`."""
     return next((int(run.rows[i]["episode"]) for i, goal in enumerate(goals) if goal), None)
 
 
@@ -64,11 +63,12 @@ def table(runs: list[RunResults], episodes: int, bars: dict[str, float]) -> str:
         bar = bars.get(key.env, members[0].solved_return)
         reached = [len(run.rows[:episodes]) for run in members]
         solved = [first_at_or_above(run, bar, episodes) for run in members]
-        goals = [first_goal(run, episodes) for run in members]
+        per_episode = [_goals(run, episodes) for run in members]  # builds each run's task once
+        goals = [first_goal(run, g) for run, g in zip(members, per_episode, strict=True)]
         last = [run.column("return")[:episodes][-LAST:] for run in members]
         means = [float(np.mean(r)) for r in last]
         spread = f" ± {np.std(means, ddof=1):.0f}" if len(means) > 1 else ""
-        last_goals = [_goals(run, episodes)[-LAST:] for run in members]
+        last_goals = [g[-LAST:] for g in per_episode]
         no_goal = any(None in goals_ for goals_ in last_goals)  # a task without a goal
         goal_rate = "—" if no_goal else f"{np.mean([np.mean(g) for g in last_goals]):.0%}"
         span = (
