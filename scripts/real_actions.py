@@ -17,7 +17,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.checkpoint import Checkpoint
 
-from torchrl_oscar.results import read_run
+from torchrl_oscar.results import CONFIG_FILE, read_run
 from torchrl_oscar.training.checkpointing import find_checkpoints
 from torchrl_oscar.training.systems import make_real_envs
 
@@ -40,7 +40,7 @@ def episode_actions(run_dir: Path) -> tuple[list[torch.Tensor], float]:
             break  # episodes logged after the checkpoint
         episodes.append(actions[cut : cut + length])
         cut += length
-    env, eval_env = make_real_envs(OmegaConf.load(run_dir / "config.yaml"))
+    env, eval_env = make_real_envs(OmegaConf.load(run_dir / CONFIG_FILE))
     try:
         bound = float(env.action_spec.space.high.abs().max())
     finally:

@@ -1,4 +1,5 @@
-"""A run's results on disk: ``results.csv`` (one row per real episode) and ``run.json``.
+"""A run's results on disk: ``results.csv`` (one row per real episode) and ``run.json``
+(and the name of the ``config.yaml`` the run writes beside them).
 
 ``results.csv`` is a plain CSV file, a header and one row per finished real episode, so
 ``pandas.read_csv(path)`` and ``csv.DictReader`` open it with no options. What groups a run
@@ -35,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "CONFIG_FILE",
     "METADATA_FILE",
     "RESULTS_FILE",
     "RESULT_COLUMNS",
@@ -52,6 +54,8 @@ __all__ = [
 
 RESULTS_FILE = "results.csv"
 METADATA_FILE = "run.json"
+#: the resolved config a run started with (a resume writes ``config_resumed.yaml`` beside it)
+CONFIG_FILE = "config.yaml"
 #: the columns of ``results.csv``; ``eval_return`` is empty between evaluations
 RESULT_COLUMNS = ("episode", "env_steps", "return", "length", "wall_s", "eval_return")
 

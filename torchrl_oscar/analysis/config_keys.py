@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 from torchrl_oscar.config_files import flatten_config
 from torchrl_oscar.config_history import ADDED_KEYS, RENAMED_KEYS, saved_value
+from torchrl_oscar.results import CONFIG_FILE
 
 if TYPE_CHECKING:
     from torchrl_oscar.analysis.runs import RunResults
@@ -35,9 +36,6 @@ __all__ = [
     "differing_keys",
     "label_by",
 ]
-
-#: the resolved config a run started with, beside its ``results.csv`` (``--by`` keys)
-CONFIG_FILE = "config.yaml"
 
 
 def _read_config(run_dir: Path) -> dict[str, Any]:

@@ -26,6 +26,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_oscar.results import (
+    CONFIG_FILE,
     METADATA_FILE,
     ResultsWriter,
     RunMetadata,
@@ -104,7 +105,7 @@ def resume_state(cfg: DictConfig) -> Resume | Literal["done"] | None:
     run_dir = Path(str(cfg.run_dir))
     found = find_checkpoints(run_dir)
     if resume_requested(cfg.resume, run_dir, found=found):
-        check_same_run(run_dir / "config.yaml", cfg)
+        check_same_run(run_dir / CONFIG_FILE, cfg)
         saved_state = RunCheckpoint.saved_run_state(run_dir, found=found)
         stopped = saved_state.get("finished") and _stop_still_on(cfg, saved_state)
         if saved_state["episode"] >= cfg.episodes or stopped:
@@ -361,7 +362,7 @@ class SeedRecord:
             self.checkpoint.restore(found=resume.checkpoints, map_location=device)
             resumed_after = self.state["episode"]
         run_dir.mkdir(parents=True, exist_ok=True)
-        name = "config_resumed.yaml" if resume else "config.yaml"
+        name = "config_resumed.yaml" if resume else CONFIG_FILE
         OmegaConf.save(run_config(cfg), run_dir / name)
         metadata = run_metadata(cfg, self.task, run_dir, resumed_after=resumed_after)
         self.results = ResultsWriter(run_dir, metadata, resume_after=resumed_after)

@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 
 from torchrl_oscar.envs import make_env
+from torchrl_oscar.results import CONFIG_FILE
 from torchrl_oscar.tasks import TASK_NAMES, Task, get_task
 from torchrl_oscar.training.errors import ConfigError
 
@@ -70,7 +71,7 @@ def saved_run_task(run_dir: Path | str, env: str) -> Task:
     one's own, such as Pendulum, is named only there), or the paper's task ``env`` (its
     ``run.json``'s) for a run folder without a config. For the analysis scripts, which read
     returns and need the task's goal and bounds."""
-    config = Path(run_dir) / "config.yaml"
+    config = Path(run_dir) / CONFIG_FILE
     return make_task(OmegaConf.load(config)) if config.is_file() else get_task(env)
 
 
